@@ -1,0 +1,5 @@
+import sys
+
+from depthcast.cli import main
+
+sys.exit(main())

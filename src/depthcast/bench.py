@@ -1,0 +1,69 @@
+"""Benchmark runner: ``python -m depthcast bench NAME`` runs ``benchmarks/NAME.py``.
+
+A benchmark module defines ``run(cfg: BenchConfig, timeit) -> dict``; ``timeit(fn)`` returns the
+median wall time of ``cfg.repeats`` calls (after one warm-up). The JSON written under
+``results/bench/`` records the machine, the torch thread count and those medians, so that
+ratios, not absolute times, are what gets quoted.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+from depthcast.config import BenchConfig
+
+OUT = Path("results/bench")
+
+
+def machine() -> dict:
+    import torch
+
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "platform": platform.platform(), "cpu": cpu, "cpu_count": os.cpu_count(),
+        "python": platform.python_version(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+        "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+    }
+
+
+def make_timer(repeats: int) -> Callable[[Callable[[], object]], dict]:
+    def timeit(fn: Callable[[], object]) -> dict:
+        fn()  # warm-up: first-call allocations and lazy imports are not what we measure
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return {"median_s": statistics.median(times), "min_s": min(times), "repeats": repeats}
+
+    return timeit
+
+
+def run(name: str, cfg: BenchConfig, benchmarks_dir: Path = Path("benchmarks"), out_dir: Path = OUT) -> Path:
+    path = benchmarks_dir / f"{name}.py"
+    if not path.is_file():
+        known = sorted(p.stem for p in benchmarks_dir.glob("*.py") if not p.stem.startswith("_"))
+        raise FileNotFoundError(f"{path}: no such benchmark (known: {', '.join(known) or 'none'})")
+    spec = importlib.util.spec_from_file_location(f"benchmarks.{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    result = {"benchmark": name, "machine": machine(), "config": cfg.model_dump(),
+              "results": module.run(cfg, make_timer(cfg.repeats))}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f"{name}.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    return out

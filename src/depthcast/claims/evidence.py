@@ -1,0 +1,152 @@
+"""Generic tests of a claim over result files, shared by the ledger's claims.
+
+Result-file conventions the chapters write (read here, nowhere else):
+
+* per-item metrics: ``results/<ch>/per_image/<run>.csv`` with an ``item`` column (image or
+  sample id), an optional ``subset`` column (``all`` / ``static`` / ``dynamic`` / range ...)
+  and one column per metric;
+* per-seed metrics: ``results/<ch>/per_seed/<run>.csv`` with a ``seed`` column and metrics.
+
+Verdict rule (one home): the 95 % bootstrap interval of the effect, signed so that > 0 is the
+thesis's direction, lies above 0 → reproduced; below 0 → not reproduced; else inconclusive.
+With several metrics, all must agree for "reproduced"; any opposite one gives "not reproduced".
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from depthcast.claims.bootstrap import Interval, bootstrap_mean, paired_bootstrap, unpaired_bootstrap
+from depthcast.claims.registry import ClaimResult
+from depthcast.metrics.depth import METRICS
+
+LOWER_IS_BETTER = {m.name: m.lower_is_better for m in METRICS} | {
+    "miou": False, "pixel_acc": False, "accuracy": False, "is": False, "fid": True,
+    "ndb_k": True, "ate": True, "si_log": True, "log10": True,
+}
+
+
+def per_image(ch: str, run: str) -> str:
+    return f"{ch}/per_image/{run}.csv"
+
+
+def per_seed(ch: str, run: str) -> str:
+    return f"{ch}/per_seed/{run}.csv"
+
+
+def not_measured(files: Sequence[str], why: str = "") -> ClaimResult:
+    return ClaimResult("not measured yet", detail=why or "result files do not exist yet", files=tuple(files))
+
+
+def _missing(root: Path, files: Sequence[str]) -> list[str]:
+    return [f for f in files if not (root / f).is_file()]
+
+
+def _read(root: Path, rel: str, key: str, subset: str | None) -> pd.DataFrame:
+    df = pd.read_csv(root / rel)
+    if subset is not None and "subset" in df.columns:
+        df = df[df["subset"] == subset]
+    return df.set_index(key).sort_index()
+
+
+def _combine(intervals: dict[str, Interval], files: Sequence[str], extra: str = "") -> ClaimResult:
+    signs = [iv.excludes_zero() for iv in intervals.values()]
+    verdict = "reproduced" if all(s > 0 for s in signs) else "not reproduced" if any(s < 0 for s in signs) else "inconclusive"
+    first = next(iter(intervals.values()))
+    detail = "; ".join(f"{k}: {iv.effect:+.4g} [{iv.low:+.4g}, {iv.high:+.4g}] (n={iv.n})" for k, iv in intervals.items())
+    return ClaimResult(verdict, first.effect, (first.low, first.high), (detail + " " + extra).strip(), tuple(files))
+
+
+def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence[str],
+                       subset: str | None = "all", extra: str = "") -> ClaimResult:
+    """``method`` beats ``baseline`` on the same items, paired bootstrap per metric."""
+    files = [baseline, method]
+    if miss := _missing(root, files):
+        return not_measured(files, f"missing: {', '.join(miss)}")
+    a, b = _read(root, baseline, "item", subset), _read(root, method, "item", subset)
+    common = a.index.intersection(b.index)
+    if len(common) == 0:
+        return ClaimResult("inconclusive", detail="no item in common between the two result files", files=tuple(files))
+    ivs = {m: paired_bootstrap(a.loc[common, m], b.loc[common, m], LOWER_IS_BETTER[m]) for m in metrics}
+    return _combine(ivs, files, extra)
+
+
+def seed_improvement(root: Path, baseline: str, method: str, metrics: Sequence[str], extra: str = "") -> ClaimResult:
+    """``method``'s mean over seeds beats ``baseline``'s (groups resampled independently)."""
+    files = [baseline, method]
+    if miss := _missing(root, files):
+        return not_measured(files, f"missing: {', '.join(miss)}")
+    a, b = pd.read_csv(root / baseline), pd.read_csv(root / method)
+    ivs = {m: unpaired_bootstrap(a[m], b[m], LOWER_IS_BETTER[m]) for m in metrics}
+    return _combine(ivs, files, extra)
+
+
+def grows_with(root: Path, runs_in_order: Sequence[str], metric: str, subset: str | None = "all",
+               extra: str = "") -> ClaimResult:
+    """The error grows from each run to the next (e.g. over forecast horizons), paired per item."""
+    files = list(runs_in_order)
+    if miss := _missing(root, files):
+        return not_measured(files, f"missing: {', '.join(miss)}")
+    frames = [_read(root, f, "item", subset) for f in files]
+    ivs = {}
+    for (fa, a), (fb, b) in zip(zip(files, frames), zip(files[1:], frames[1:])):
+        common = a.index.intersection(b.index)
+        # effect > 0 when the later run is worse: "improvement" of the earlier one over the later
+        ivs[f"{Path(fa).stem}→{Path(fb).stem}"] = paired_bootstrap(b.loc[common, metric], a.loc[common, metric],
+                                                                   LOWER_IS_BETTER[metric])
+    return _combine(ivs, files, extra)
+
+
+def share_of_items(root: Path, rel: str, column: str, expect_above_half: bool, extra: str = "") -> ClaimResult:
+    """The share of items with ``column`` = 1 is above (or below) one half. Effect: share − 0.5,
+    signed towards the claim."""
+    if miss := _missing(root, [rel]):
+        return not_measured([rel], f"missing: {', '.join(miss)}")
+    x = pd.read_csv(root / rel)[column].to_numpy(dtype=float)
+    iv = bootstrap_mean(x - 0.5 if expect_above_half else 0.5 - x)
+    return _combine({f"share {column}{'' if expect_above_half else ' (rejected)'} − 0.5": iv}, [rel], extra)
+
+
+def equivalent(root: Path, baseline: str, method: str, metric: str, rel_margin: float, extra: str = "") -> ClaimResult:
+    """``method`` is within ±``rel_margin`` of ``baseline``'s mean on the same items.
+
+    Effect: margin − |mean difference|; the interval is the bootstrap interval of that quantity.
+    """
+    files = [baseline, method]
+    if miss := _missing(root, files):
+        return not_measured(files, f"missing: {', '.join(miss)}")
+    a, b = _read(root, baseline, "item", None), _read(root, method, "item", None)
+    common = a.index.intersection(b.index)
+    margin = rel_margin * float(np.mean(a.loc[common, metric]))
+    d = paired_bootstrap(a.loc[common, metric], b.loc[common, metric], lower_is_better=True)
+    # |Δ| over the interval [d.low, d.high]: largest at an end, smallest at 0 if it straddles 0
+    largest = max(abs(d.low), abs(d.high))
+    smallest = 0.0 if d.excludes_zero() == 0 else min(abs(d.low), abs(d.high))
+    iv = Interval(margin - abs(d.effect), margin - largest, margin - smallest, d.n)
+    return _combine({f"{metric} margin ±{rel_margin:.0%} − |Δ|": iv}, files, extra)
+
+
+def subset_gap(root: Path, rel: str, metric: str, worse: str, better: str, extra: str = "") -> ClaimResult:
+    """``metric`` is worse on subset ``worse`` than on ``better`` of the same images (paired)."""
+    if miss := _missing(root, [rel]):
+        return not_measured([rel], f"missing: {', '.join(miss)}")
+    w, b = _read(root, rel, "item", worse), _read(root, rel, "item", better)
+    common = w.index.intersection(b.index)
+    iv = paired_bootstrap(w.loc[common, metric], b.loc[common, metric], LOWER_IS_BETTER[metric])
+    iv = Interval(-iv.effect, -iv.high, -iv.low, iv.n)  # > 0 when `worse` really is worse
+    return _combine({f"{metric} {worse} − {better}": iv}, [rel], extra)
+
+
+def all_of(results: Sequence[ClaimResult]) -> ClaimResult:
+    """A claim made of several parts: reproduced only if every part is (effect of the first)."""
+    files = tuple(dict.fromkeys(f for r in results for f in r.files))
+    if any(r.verdict == "not measured yet" for r in results):
+        return not_measured(files, "; ".join(r.detail for r in results if r.verdict == "not measured yet"))
+    verdicts = {r.verdict for r in results}
+    verdict = ("reproduced" if verdicts == {"reproduced"} else
+               "not reproduced" if "not reproduced" in verdicts else "inconclusive")
+    return ClaimResult(verdict, results[0].effect, results[0].interval, " | ".join(r.detail for r in results), files)

@@ -1,0 +1,144 @@
+"""The thesis's claims (DESIGN §7), each tested on the result files its chapter writes.
+
+A claim whose files do not exist yet reads "not measured yet". The file names below are the
+contract with the chapters' evaluation stages (see :mod:`depthcast.claims.evidence`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from depthcast.claims.evidence import (
+    all_of,
+    equivalent,
+    grows_with,
+    paired_improvement,
+    per_image,
+    per_seed,
+    seed_improvement,
+    share_of_items,
+    subset_gap,
+)
+from depthcast.claims.registry import ClaimResult, claim
+
+DEPTH = ["abs_rel", "rmse", "rmse_log"]
+
+
+# ------------------------------------------------------------------------------------ chapter 3
+@claim("C3.1", "ch3", "An optimal baseline D accepts most real a-contrario pairs (thesis: 99.9 % wrongly "
+       "classified); the a contrario D rejects most (thesis: 91.9 %).")
+def _c3_1(root: Path) -> ClaimResult:
+    return all_of([
+        share_of_items(root, "ch3/per_image/conditionality_acontrario.csv", "judged_real", expect_above_half=False),
+        share_of_items(root, "ch3/per_image/conditionality_baseline.csv", "judged_real", expect_above_half=True),
+    ])
+
+
+@claim("C3.2", "ch3", "A contrario improves pix2pix image→depth (RMSE log, si-log, log10, AbsRel; 6 seeds).")
+def _c3_2(root: Path) -> ClaimResult:
+    return seed_improvement(root, per_seed("ch3", "depth_pix2pix"), per_seed("ch3", "depth_pix2pix_acontrario"),
+                            ["rmse_log", "si_log", "log10", "abs_rel"])
+
+
+@claim("C3.3", "ch3", "A contrario improves label→image mIoU and converges faster.")
+def _c3_3(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch3", "label2image_baseline"), per_image("ch3", "label2image_acontrario"),
+                              ["miou"], extra="(tests the mIoU part; convergence speed is shown in fig:mIoU)")
+
+
+@claim("C3.4", "ch3", "A contrario improves class-conditional accuracy without worse IS/FID.")
+def _c3_4(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch3", "single_label_baseline"), per_image("ch3", "single_label_acontrario"),
+                              ["accuracy"], extra="(IS/FID are set-level: compared in tab:biggan_table)")
+
+
+@claim("C3.5", "ch3", "A contrario improves image→label mIoU.")
+def _c3_5(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch3", "image2label_baseline"), per_image("ch3", "image2label_acontrario"),
+                              ["miou"])
+
+
+@claim("C3.6", "ch3", "A contrario lowers NDB/K (less mode collapse).")
+def _c3_6(root: Path) -> ClaimResult:
+    return seed_improvement(root, per_seed("ch3", "depth_pix2pix"), per_seed("ch3", "depth_pix2pix_acontrario"), ["ndb_k"])
+
+
+@claim("C3.7", "ch3", "The adapter improves night segmentation; end-to-end training improves it further.")
+def _c3_7(root: Path) -> ClaimResult:
+    return all_of([
+        paired_improvement(root, per_image("ch3", "night_no_adapter"), per_image("ch3", "night_two_phase"), ["miou"]),
+        paired_improvement(root, per_image("ch3", "night_two_phase"), per_image("ch3", "night_end_to_end"), ["miou"]),
+    ])
+
+
+# ------------------------------------------------------------------------------------ chapter 4
+@claim("C4.1", "ch4", "Piece-wise rigid instance poses improve depth, mostly on dynamic objects (A5 vs A6).")
+def _c4_1(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch4", "A5"), per_image("ch4", "A6"), DEPTH, subset="dynamic")
+
+
+@claim("C4.2", "ch4", "Rigid-scene models are much worse on dynamic than static points; static points dominate "
+       "the all-points mean, so the per-category mean ranks methods differently.")
+def _c4_2(root: Path) -> ClaimResult:
+    return subset_gap(root, per_image("ch4", "monodepth2"), "abs_rel", worse="dynamic", better="static",
+                      extra="(the ranking part is read from tab:staticVSdynamic)")
+
+
+@claim("C4.3", "ch4", "The ego-pose head is sensitive to its input feature level (P4 best).")
+def _c4_3(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch4", "A4_pose_P8"), per_image("ch4", "A6"), ["abs_rel"],
+                              extra="(P4, the full model, against the next-best level P8)")
+
+
+# ------------------------------------------------------------------------------------ chapter 5
+@claim("C5.1", "ch5", "The TAM forecaster beats ForecastMonodepth2, copy-last-scan and train-set-mean at 0.5 s.")
+def _c5_1(root: Path) -> ClaimResult:
+    return all_of([paired_improvement(root, per_image("ch5", f"{b}_0.5s"), per_image("ch5", "ours_0.5s"), DEPTH)
+                   for b in ("forecast_monodepth2", "copy_last", "train_mean")])
+
+
+@claim("C5.2", "ch5", "Each of TAM, separate encoders, multi-scale and auto-masking helps (ablations a–d).")
+def _c5_2(root: Path) -> ClaimResult:
+    return all_of([paired_improvement(root, per_image("ch5", f"ablation_{k}"), per_image("ch5", "ours_0.5s"), ["abs_rel"])
+                   for k in "abcd"])
+
+
+@claim("C5.3", "ch5", "Error grows with horizon (1 s worse than 0.5 s); gains are largest at short/mid range.")
+def _c5_3(root: Path) -> ClaimResult:
+    return grows_with(root, [per_image("ch5", "ours_0.5s"), per_image("ch5", "ours_1s")], "abs_rel",
+                      extra="(the range part is read from tab:distance_filtred)")
+
+
+@claim("C5.4", "ch5", "Forecast ego-motion ATE is close to a non-forecasting pose network's.")
+def _c5_4(root: Path) -> ClaimResult:
+    return equivalent(root, per_image("ch5", "pose_monodepth2_ate"), per_image("ch5", "pose_ours_ate"), "ate", 0.2,
+                      extra="(close = within ±20 % of the pose network's mean ATE)")
+
+
+# ------------------------------------------------------------------------------------ chapter 6
+@claim("C6.1", "ch6", "STDepthFormer's D(t+5) beats the chapter-5 forecaster at 0.5 s.")
+def _c6_1(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch5", "ours_0.5s"), per_image("ch6", "stdepthformer_t+5"), DEPTH)
+
+
+@claim("C6.2", "ch6", "Error grows monotonically over t, t+1, t+3, t+5.")
+def _c6_2(root: Path) -> ClaimResult:
+    return grows_with(root, [per_image("ch6", f"stdepthformer_{h}") for h in ("t", "t+1", "t+3", "t+5")], "abs_rel")
+
+
+@claim("C6.3", "ch6", "The stereo-trained variant is best on dynamic objects.")
+def _c6_3(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch6", "stdepthformer_t"), per_image("ch6", "stdepthformer_stereo_t"),
+                              DEPTH, subset="dynamic")
+
+
+@claim("C6.4", "ch6", "It generalises better than a cost-volume (ManyDepth-style) model under a domain gap, "
+       "wrong intrinsics and weather.")
+def _c6_4(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch6", "manydepth_shifted"), per_image("ch6", "stdepthformer_shifted"),
+                              ["abs_rel"], extra="(all shifted test sets pooled)")
+
+
+@claim("C6.5", "ch6", "A shared state predictor beats an unshared one (E1).")
+def _c6_5(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch6", "E1_unshared_t+5"), per_image("ch6", "stdepthformer_t+5"), ["abs_rel"])

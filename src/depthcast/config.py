@@ -1,0 +1,195 @@
+"""Typed schema of ``params.yaml``, the three presets, and validation.
+
+``params.yaml`` holds the *materialised* configuration: every value is written out, nothing is
+resolved from another key. ``python -m depthcast params --preset NAME`` writes it. Any unknown
+key, wrong type or impossible value raises :class:`ConfigError` whose message is one line naming
+the key, before a stage does any work.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+PRESETS = ("smoke", "cpu", "paper")
+DEFAULT_PARAMS = Path("params.yaml")
+
+# Encoders downsample by 2**5: every network input side must be a multiple of this.
+NETWORK_STRIDE = 32
+
+PositiveInt = Annotated[int, Field(gt=0)]
+NonNegativeInt = Annotated[int, Field(ge=0)]
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+
+
+class ConfigError(ValueError):
+    """A bad ``params.yaml``; ``str(err)`` is one line naming the key and the problem."""
+
+
+class Section(BaseModel):
+    # strict: YAML's "1e-4" is a string, "8.0" is not a batch size; say so instead of coercing.
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class DataConfig(Section):
+    """Where data comes from and the network input resolution."""
+
+    source: Literal["synth", "real"]
+    synth_root: str
+    raw_root: str
+    height: PositiveInt
+    width: PositiveInt
+
+    @field_validator("height", "width")
+    @classmethod
+    def _divisible_by_stride(cls, v: int) -> int:
+        if v % NETWORK_STRIDE:
+            raise ValueError(f"must be a multiple of {NETWORK_STRIDE} (the encoders' stride), got {v}")
+        return v
+
+
+class TrainConfig(Section):
+    """Settings of the shared training loop (``depthcast.training``); each chapter carries its own copy."""
+
+    batch_size: PositiveInt  # global batch: split evenly over the torchrun processes
+    lr: PositiveFloat
+    weight_decay: NonNegativeFloat
+    max_steps: PositiveInt
+    checkpoint_every: PositiveInt
+    log_every: PositiveInt
+    num_workers: NonNegativeInt
+    device: Literal["auto", "cpu", "cuda"]
+    deterministic: bool
+
+
+class DepthEvalConfig(Section):
+    """The depth evaluation protocol of DESIGN §5 / thesis sec:depth-eval."""
+
+    min_depth: PositiveFloat
+    max_depth: PositiveFloat
+    crop: Literal["garg", "eigen", "none"]
+    median_scaling: bool
+
+    @model_validator(mode="after")
+    def _range(self) -> "DepthEvalConfig":
+        if self.max_depth <= self.min_depth:
+            raise ValueError(f"max_depth ({self.max_depth}) must exceed min_depth ({self.min_depth})")
+        return self
+
+
+class BackgroundConfig(Section):
+    """The worked example of tab:depth_metrics: a sparse LiDAR-like map of KITTI size."""
+
+    example_height: PositiveInt
+    example_width: PositiveInt
+    lidar_density: Annotated[float, Field(gt=0, le=1)]
+    seed: NonNegativeInt
+
+
+class BenchConfig(Section):
+    repeats: PositiveInt
+    n_images: PositiveInt
+
+
+class Params(Section):
+    preset: Literal["smoke", "cpu", "paper"]
+    seed: NonNegativeInt
+    data: DataConfig
+    train: TrainConfig
+    eval: DepthEvalConfig
+    background: BackgroundConfig
+    bench: BenchConfig
+
+
+# ----------------------------------------------------------------------------------------- presets
+
+_EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True)
+_BACKGROUND = dict(example_height=375, example_width=1242, lidar_density=0.05, seed=0)
+
+
+def preset(name: str) -> Params:
+    """The complete configuration of preset ``name`` (``smoke``, ``cpu`` or ``paper``)."""
+    if name not in PRESETS:
+        raise ConfigError(f"preset: unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    common = dict(preset=name, seed=0, eval=_EVAL_KITTI, background=_BACKGROUND)
+    if name == "smoke":
+        cfg = dict(
+            common,
+            data=dict(source="synth", synth_root="data/synth", raw_root="data/raw", height=64, width=192),
+            train=dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=4, checkpoint_every=2,
+                       log_every=1, num_workers=0, device="cpu", deterministic=True),
+            background=dict(_BACKGROUND, example_height=96, example_width=320),
+            bench=dict(repeats=2, n_images=2),
+        )
+    elif name == "cpu":
+        cfg = dict(
+            common,
+            data=dict(source="synth", synth_root="data/synth", raw_root="data/raw", height=96, width=320),
+            train=dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=2000, checkpoint_every=200,
+                       log_every=10, num_workers=0, device="cpu", deterministic=True),
+            bench=dict(repeats=5, n_images=8),
+        )
+    else:  # paper: the thesis's resolution and hyper-parameters (chapter 6 setup), real data on GPUs
+        cfg = dict(
+            common,
+            data=dict(source="real", synth_root="data/synth", raw_root="data/raw", height=192, width=640),
+            train=dict(batch_size=4, lr=1e-4, weight_decay=0.0, max_steps=200_000, checkpoint_every=5000,
+                       log_every=100, num_workers=8, device="auto", deterministic=False),
+            bench=dict(repeats=10, n_images=32),
+        )
+    return validate(cfg)
+
+
+# -------------------------------------------------------------------------------------- validation
+
+
+def _one_line(err: ValidationError) -> str:
+    first = err.errors()[0]
+    key = ".".join(str(p) for p in first["loc"]) or "<root>"
+    msg = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif first["type"] == "missing":
+        msg = "missing key"
+    elif "input" in first and not isinstance(first["input"], (dict, list)):
+        msg = f"{msg} (got {first['input']!r})"
+    more = len(err.errors()) - 1
+    return f"{key}: {msg}" + (f" [and {more} more problem(s)]" if more else "")
+
+
+def validate(raw: Any) -> Params:
+    """Validate a parsed params mapping; raise :class:`ConfigError` naming the first bad key."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"<root>: params must be a mapping, got {type(raw).__name__}")
+    try:
+        return Params.model_validate(raw)
+    except ValidationError as err:
+        raise ConfigError(_one_line(err)) from None
+
+
+def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
+    """Read and validate ``params.yaml``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: not found; write one with `python -m depthcast params --preset cpu`")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
+    try:
+        return validate(raw)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def dump_params(params: Params) -> str:
+    header = (
+        f"# depthcast parameters, preset '{params.preset}'.\n"
+        f"# Regenerate with: python -m depthcast params --preset {params.preset}\n"
+        "# Every value is materialised here; edit freely (or `dvc exp run -S key=value`).\n"
+    )
+    return header + yaml.safe_dump(params.model_dump(), sort_keys=False, default_flow_style=False)

@@ -1,0 +1,1 @@
+"""What each chapter trains and evaluates; one module per chapter (plus background)."""

@@ -1,0 +1,85 @@
+"""Background chapter: the worked examples behind tab:depth_metrics.
+
+Two examples, both computed by :mod:`depthcast.metrics.depth`:
+
+* four hand-checkable points whose per-point terms the table prints next to the metric values;
+* a KITTI-sized sparse LiDAR-like map (ground plane seen from 1.65 m, façades behind) with a
+  prediction that is right up to noise and an unknown global scale, as a monocular network's
+  is, scored with and without the per-image median scaling of the protocol.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from depthcast.config import BackgroundConfig, DepthEvalConfig
+from depthcast.metrics.depth import METRICS, EvalProtocol, compute_depth_errors, docstring_field, evaluate_image
+
+OUT = Path("results/background/metrics/depth_metrics.json")
+
+HAND_GT = [2.0, 4.0, 8.0, 10.0]
+HAND_PRED = [1.0, 4.0, 10.0, 5.0]
+
+CAMERA_HEIGHT = 1.65  # metres, KITTI's
+MONOCULAR_SCALE = 1 / 3.2  # the unknown scale of a monocular prediction in the example
+
+
+def sparse_example(cfg: BackgroundConfig) -> tuple[np.ndarray, np.ndarray]:
+    """GT (0 = no LiDAR return) and prediction of the sparse example, (H, W) float32 each."""
+    h, w = cfg.example_height, cfg.example_width
+    rng = np.random.default_rng(cfg.seed)
+    fy, cy = 1.92 * h, 0.5 * h  # KITTI-like normalised intrinsics (DESIGN §4)
+    v = np.arange(h, dtype=np.float64)[:, None] + 0.5
+    ground = np.where(v > cy, fy * CAMERA_HEIGHT / np.maximum(v - cy, 1e-6), np.inf)
+    # façades: a set-back per column block, between 12 and 45 m
+    blocks = rng.uniform(12, 45, size=w // 40 + 1)
+    facade = np.repeat(blocks, 40)[:w][None, :]
+    dense = np.minimum(ground, facade)
+    # 64-beam-like sparsity: returns only in the lower part of the image, random per pixel
+    lidar = (rng.random((h, w)) < cfg.lidar_density) & (v > 0.3 * h)
+    gt = np.where(lidar, dense, 0.0)
+    pred = dense * np.exp(rng.normal(0.0, 0.12, size=(h, w))) * MONOCULAR_SCALE
+    return gt.astype(np.float32), pred.astype(np.float32)
+
+
+def definitions() -> list[dict[str, str]]:
+    """Metric name, label, formula and range, read from the metric functions' docstrings."""
+    rows = []
+    for m in METRICS:
+        formula = docstring_field(m.doc_source, "Formula")
+        if m.name.startswith("a"):
+            formula = formula.replace("1.25^k", f"1.25^{m.name[1]}")
+        rows.append({
+            "metric": m.name, "label": m.label, "formula": formula,
+            "range": docstring_field(m.doc_source, "Range"),
+            "description": m.doc_source.__doc__.strip().splitlines()[0],
+        })
+    return rows
+
+
+def run(eval_cfg: DepthEvalConfig, cfg: BackgroundConfig, out: Path = OUT) -> dict:
+    hand = compute_depth_errors(torch.tensor(HAND_GT), torch.tensor(HAND_PRED))
+    gt, pred = sparse_example(cfg)
+    protocol = EvalProtocol.from_config(eval_cfg)
+    scaled = evaluate_image(gt, pred, protocol)
+    unscaled = evaluate_image(gt, pred, EvalProtocol(protocol.min_depth, protocol.max_depth, protocol.crop, False))
+    result = {
+        "definitions": definitions(),
+        "protocol": eval_cfg.model_dump(),
+        "hand_example": {"gt": HAND_GT, "pred": HAND_PRED, "metrics": hand},
+        "sparse_example": {
+            "height": cfg.example_height, "width": cfg.example_width, "lidar_density": cfg.lidar_density,
+            "seed": cfg.seed, "true_scale": 1 / MONOCULAR_SCALE,
+            "n_valid": scaled["_info"]["n_valid"], "median_scale": scaled["_info"]["scale"],
+            "median_scaled": scaled["all"], "unscaled": unscaled["all"],
+        },
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    tmp.replace(out)
+    return result

@@ -1,0 +1,1 @@
+"""Rendering of thesis artefacts: tables (CSV / Markdown / LaTeX) and figures (PNG)."""

@@ -1,0 +1,52 @@
+"""Tables named after their thesis label, measured rows beside the thesis's reported ones."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+RESULTS = Path("results")
+REFERENCE = Path("data/reference")
+SOURCE = "source"  # the column saying where a row comes from
+MEASURED = "measured here"
+THESIS = "thesis (reported)"
+
+
+def label_to_name(label: str) -> str:
+    """``tab:staticVSdynamic`` → ``tab_staticVSdynamic`` (the file stem of that artefact)."""
+    return label.replace(":", "_").replace("/", "_")
+
+
+def load_reference(chapter: str, label: str, root: Path = REFERENCE) -> pd.DataFrame:
+    """The thesis's reported rows of ``label``, kept as data under ``data/reference/<chapter>/``."""
+    path = root / chapter / f"{label_to_name(label)}.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no reference rows for {label}")
+    return pd.read_csv(path, keep_default_na=False)
+
+
+def with_sources(measured: pd.DataFrame, reference: pd.DataFrame | None) -> pd.DataFrame:
+    """Stack measured and reported rows under the same columns, with a ``source`` column."""
+    parts = [measured.assign(**{SOURCE: MEASURED})]
+    if reference is not None:
+        parts.append(reference.assign(**{SOURCE: THESIS}))
+    df = pd.concat(parts, ignore_index=True)
+    return df[[SOURCE, *[c for c in df.columns if c != SOURCE]]]
+
+
+def write_table(df: pd.DataFrame, chapter: str, label: str, caption: str = "",
+                root: Path = RESULTS, float_format: str = "{:.4g}") -> dict[str, Path]:
+    """Write ``results/<chapter>/tables/<label>.{csv,md,tex}``; returns the paths."""
+    out = root / chapter / "tables"
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / label_to_name(label)
+    paths = {"csv": stem.with_suffix(".csv"), "md": stem.with_suffix(".md"), "tex": stem.with_suffix(".tex")}
+    df.to_csv(paths["csv"], index=False)
+    fmt = lambda v: float_format.format(v) if isinstance(v, float) else v  # noqa: E731
+    shown = df.apply(lambda col: col.map(fmt))
+    md = shown.to_markdown(index=False)
+    paths["md"].write_text((f"**{label}** — {caption}\n\n" if caption else "") + md + "\n")
+    tex = shown.to_latex(index=False, escape=False, caption=caption or None, label=label)
+    paths["tex"].write_text(tex)
+    return paths

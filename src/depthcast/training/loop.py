@@ -1,0 +1,301 @@
+"""The one shared training loop: it iterates, steps, checkpoints and logs — nothing model-specific.
+
+A model family supplies ``loss_fn(model, batch) -> (loss, logs)``; ``loss`` is a scalar tensor
+averaged over the (local) batch, ``logs`` a mapping of extra scalars with the same keys on every
+rank. ``loss_fn`` must call ``model(...)`` (the DDP wrapper's forward), not ``model.module``.
+
+Run-directory layout (written by rank 0 only)::
+
+    checkpoint.pt        latest checkpoint, replaced atomically; loads with weights_only=True
+    dvclive/             curves for ``dvc plots`` (plots/metrics/train/*.tsv)
+    model.safetensors    final weights                       } written last, so their presence
+    train_metrics.json   final loss, steps, weights digest   } means the run finished
+
+Resuming: the same command on the same ``run_dir`` continues from ``checkpoint.pt``. Sample order
+depends only on (seed, epoch) and every RNG state is restored, so a resumed run ends with the same
+weights and metrics as an uninterrupted one (same seed, same machine, same number of processes).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import random
+import sys
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
+
+from depthcast.config import ConfigError, TrainConfig
+
+from . import checkpoint as ck
+from . import distributed as dd
+from .curves import Curves
+
+LossFn = Callable[[nn.Module, Any], "tuple[torch.Tensor, Mapping[str, float | torch.Tensor]]"]
+OptimizerFactory = Callable[[nn.Module], torch.optim.Optimizer]
+SchedulerFactory = Callable[[torch.optim.Optimizer], Any]
+
+WEIGHTS_NAME = "model.safetensors"
+METRICS_NAME = "train_metrics.json"
+
+
+class NonFiniteLossError(FloatingPointError):
+    """The loss became NaN or infinite; raised on every rank before the bad step is applied."""
+
+    def __init__(self, step: int, loss: float, last_checkpoint: str):
+        self.step, self.loss = step, loss
+        super().__init__(f"step {step}: loss is {loss} (not finite); training stopped before applying "
+                         f"this step. Last good checkpoint, untouched: {last_checkpoint}")
+
+
+class _ResumableSampler(DistributedSampler):
+    """``DistributedSampler`` that can start part-way through an epoch (mid-epoch resume).
+
+    The order within an epoch is fixed by (seed, epoch); skipping the first ``start`` indices of
+    this rank's share drops exactly the batches consumed before the checkpoint.
+    """
+
+    start = 0
+    keyed = False  # yield (sample_seed, index) keys for _SeededSamples instead of bare indices
+
+    def __iter__(self):
+        it = itertools.islice(super().__iter__(), self.start, None)
+        if not self.keyed:
+            return it
+        return ((_derived_seed(self.seed, self.epoch, i), i) for i in it)
+
+    def __len__(self) -> int:
+        return super().__len__() - self.start
+
+
+class _SeededSamples(Dataset):
+    """Loader-worker view of a dataset: reseeds torch/NumPy/``random`` before each sample.
+
+    A worker's RNG stream depends on which batches it was handed, and a mid-epoch resume hands out
+    batches differently. Seeding from (seed, epoch, index) makes a sample's random augmentation
+    independent of that, so resume stays exact with ``num_workers > 0``. (With ``num_workers=0``
+    samples draw from the main process's RNG, which the checkpoint restores.)
+    """
+
+    def __init__(self, dataset: Dataset):
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, key: tuple[int, int]):
+        sample_seed, index = key
+        torch.manual_seed(sample_seed)
+        np.random.seed(sample_seed % 2**32)
+        random.seed(sample_seed)
+        return self.dataset[index]
+
+
+def _seed_worker(worker_id: int) -> None:
+    # torch seeds each worker from the loader's generator; give random/NumPy the same seed.
+    s = torch.initial_seed() % 2**32
+    random.seed(s)
+    np.random.seed(s)
+
+
+def _derived_seed(*parts: int) -> int:
+    return int(np.random.SeedSequence(list(parts)).generate_state(1, dtype=np.uint64)[0] >> 1)
+
+
+def to_device(batch: Any, device: torch.device) -> Any:
+    """Move every tensor in a (nested) batch of dicts/lists/tuples to ``device``."""
+    if isinstance(batch, torch.Tensor):
+        return batch.to(device, non_blocking=True)
+    if isinstance(batch, Mapping):
+        return {k: to_device(v, device) for k, v in batch.items()}
+    if isinstance(batch, (list, tuple)):
+        return type(batch)(to_device(v, device) for v in batch)
+    return batch
+
+
+def _default_optimizer(cfg: TrainConfig) -> OptimizerFactory:
+    return lambda model: torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+def fit(
+    model: nn.Module,
+    loss_fn: LossFn,
+    dataset: Dataset,
+    cfg: TrainConfig,
+    run_dir: str | Path,
+    *,
+    seed: int,
+    optimizer_factory: OptimizerFactory | None = None,
+    scheduler_factory: SchedulerFactory | None = None,
+    collate_fn: Callable[[list], Any] | None = None,
+    on_step_end: Callable[[int, float], None] | None = None,
+) -> dict[str, Any]:
+    """Train ``model`` in place for ``cfg.max_steps`` optimiser steps; resume from ``run_dir`` if possible.
+
+    ``optimizer_factory(model)`` defaults to Adam(lr, weight_decay); ``scheduler_factory(optimizer)``
+    is stepped once per step. ``on_step_end(step, loss)`` runs on every rank after each step (and
+    after that step's checkpoint). Works as a lone process or under ``torchrun`` (DDP), where
+    ``cfg.batch_size`` is the global batch. Returns the final metrics (as written to
+    ``train_metrics.json``) plus ``resumed_from_step`` (0 for a fresh run).
+    """
+    info = dd.setup(cfg.device)
+    prev_det = (torch.are_deterministic_algorithms_enabled(),
+                torch.is_deterministic_algorithms_warn_only_enabled())
+    try:
+        return _fit(info, model, loss_fn, dataset, cfg, Path(run_dir), seed, optimizer_factory,
+                    scheduler_factory, collate_fn, on_step_end)
+    finally:
+        torch.use_deterministic_algorithms(prev_det[0], warn_only=prev_det[1])
+        dd.teardown(info)
+
+
+def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: Path, seed: int,
+         optimizer_factory, scheduler_factory, collate_fn, on_step_end) -> dict[str, Any]:
+    local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
+    if cfg.deterministic:
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # required by deterministic cuBLAS
+        torch.use_deterministic_algorithms(True)
+        torch.backends.cudnn.benchmark = False
+    ck.seed_everything(seed + info.rank)  # ranks differ (dropout), the sampler's seed does not
+
+    model.to(info.device)
+    optimizer = (optimizer_factory or _default_optimizer(cfg))(model)
+    scheduler = scheduler_factory(optimizer) if scheduler_factory else None
+
+    # ---- resume: rank 0 reads the checkpoint and hands it to the others (no shared disk needed)
+    ckpt_path = run_dir / ck.CHECKPOINT_NAME
+    state = ck.load_checkpoint(ckpt_path) if info.is_main and ckpt_path.exists() else None
+    state = dd.broadcast_object(state)
+    step = epoch = batch_in_epoch = 0
+    last_loss = float("nan")
+    if state is not None:
+        if state["step"] > cfg.max_steps:
+            raise ConfigError(f"max_steps: {cfg.max_steps} is below the step of {ckpt_path} "
+                              f"({state['step']}); use a fresh run directory")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        if scheduler is not None and state.get("scheduler") is not None:
+            scheduler.load_state_dict(state["scheduler"])
+        step, epoch, batch_in_epoch = state["step"], state["epoch"], state["batch_in_epoch"]
+        last_loss = float(state.get("loss", float("nan")))
+        if len(state["rng"]) == info.world_size:
+            ck.restore_rng(state["rng"][info.rank])
+        else:  # a different process count cannot replay the same RNG streams; stay seeded at least
+            ck.seed_everything(_derived_seed(seed, info.rank, step))
+            if info.is_main:
+                print(f"warning: {ckpt_path} was written by {len(state['rng'])} processes, now "
+                      f"{info.world_size}; the resumed run will not match an uninterrupted one",
+                      file=sys.stderr)
+        if info.is_main:
+            print(f"resuming from {ckpt_path} at step {step}", file=sys.stderr, flush=True)
+    start_step, last_ckpt_step = step, step
+    del state
+
+    net: nn.Module = model
+    if info.distributed:
+        net = DistributedDataParallel(model, device_ids=[info.device.index] if info.device.type == "cuda" else None)
+    model.train()
+
+    sampler = _ResumableSampler(dataset, num_replicas=info.world_size, rank=info.rank, shuffle=True,
+                                seed=seed, drop_last=True)
+    sampler.keyed = cfg.num_workers > 0
+    generator = torch.Generator()
+    loader = DataLoader(_SeededSamples(dataset) if sampler.keyed else dataset, batch_size=local_batch,
+                        sampler=sampler, drop_last=True, num_workers=cfg.num_workers, collate_fn=collate_fn,
+                        worker_init_fn=_seed_worker, generator=generator, pin_memory=info.device.type == "cuda")
+    batches_per_epoch = len(loader)
+    if batches_per_epoch == 0:
+        raise ConfigError(f"batch_size: global batch {cfg.batch_size} is larger than the dataset "
+                          f"({len(dataset)} samples)")
+
+    if info.is_main and step < cfg.max_steps:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        ck.remove_stale_temporaries(run_dir)
+        for name in (METRICS_NAME, WEIGHTS_NAME):  # nothing may look finished while training runs
+            (run_dir / name).unlink(missing_ok=True)
+
+    def save() -> None:
+        rngs = dd.all_gather_object(ck.capture_rng())  # collective: every rank calls save()
+        if info.is_main:
+            ck.save_checkpoint(ckpt_path, {
+                "format": ck.FORMAT_VERSION, "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch,
+                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict() if scheduler is not None else None,
+                "rng": rngs, "loss": last_loss, "seed": seed, "world_size": info.world_size,
+                "global_batch_size": cfg.batch_size,
+            })
+
+    curves = Curves(run_dir / "dvclive", enabled=info.is_main, total=cfg.max_steps, start_step=step,
+                    resume=start_step > 0)
+    window_start, window_steps = time.perf_counter(), 0
+    try:
+        while step < cfg.max_steps:
+            sampler.set_epoch(epoch)
+            sampler.start = batch_in_epoch * local_batch
+            generator.manual_seed(_derived_seed(seed, info.rank, epoch))  # worker seeds: f(seed, epoch)
+            for batch in loader:
+                loss, logs = loss_fn(net, to_device(batch, info.device))
+                if loss.ndim != 0:
+                    raise ValueError(f"loss_fn must return a scalar loss, got shape {tuple(loss.shape)}")
+                # Checked before backward, on the mean over ranks, so all ranks stop together.
+                value = dd.all_reduce_mean(loss.detach().float()).item()
+                if not math.isfinite(value):
+                    raise NonFiniteLossError(step + 1, value, f"{ckpt_path} (step {last_ckpt_step})"
+                                             if last_ckpt_step else "none written yet")
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                if scheduler is not None:
+                    scheduler.step()
+                step, batch_in_epoch, last_loss = step + 1, batch_in_epoch + 1, value
+                if batch_in_epoch == batches_per_epoch:
+                    epoch, batch_in_epoch = epoch + 1, 0
+                window_steps += 1
+
+                if step % cfg.log_every == 0 or step == cfg.max_steps:
+                    extra = _mean_logs(logs, info.device)
+                    now = time.perf_counter()
+                    rate = window_steps * cfg.batch_size / max(now - window_start, 1e-9)
+                    curves.log(step, {"train/loss": value, "train/lr": float(optimizer.param_groups[0]["lr"]),
+                                      "train/samples_per_s": rate, **{f"train/{k}": v for k, v in extra.items()}})
+                    window_start, window_steps = now, 0
+                curves.advance()
+                if step % cfg.checkpoint_every == 0 or step == cfg.max_steps:
+                    save()
+                    last_ckpt_step = step
+                if on_step_end is not None:
+                    on_step_end(step, value)
+                if step >= cfg.max_steps:
+                    break
+
+        final = {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
+        metrics = {"steps": step, "final_loss": last_loss, "weights_sha256": ck.state_dict_sha256(final),
+                   "world_size": info.world_size, "global_batch_size": cfg.batch_size, "seed": seed}
+        if info.is_main:
+            from safetensors.torch import save as st_save
+
+            ck.atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata={"step": str(step)})))
+            ck.atomic_write_json(run_dir / METRICS_NAME, metrics)
+    finally:
+        curves.close()
+    dd.barrier()  # when fit returns on any rank, rank 0's files are complete
+    return {**metrics, "resumed_from_step": start_step}
+
+
+def _mean_logs(logs: Mapping[str, Any], device: torch.device) -> dict[str, float]:
+    """Average the family's extra scalars over ranks (one collective, keys in sorted order)."""
+    if not logs:
+        return {}
+    keys = sorted(logs)
+    vals = torch.stack([torch.as_tensor(logs[k], dtype=torch.float64).detach().reshape(()).cpu() for k in keys])
+    vals = dd.all_reduce_mean(vals.to(device))
+    return dict(zip(keys, vals.tolist()))

@@ -1,0 +1,111 @@
+"""Bootstrap helper on data with known answers, and claim verdicts on constructed result files."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from depthcast.claims import REGISTRY, evaluate_all
+from depthcast.claims.bootstrap import bootstrap_mean, paired_bootstrap, unpaired_bootstrap
+from depthcast.claims.evidence import equivalent, grows_with, paired_improvement
+
+
+def test_constant_sample_has_a_degenerate_interval():
+    iv = bootstrap_mean(np.full(30, 2.5))
+    assert (iv.effect, iv.low, iv.high) == (2.5, 2.5, 2.5)
+
+
+def test_two_point_sample_has_the_exact_percentiles():
+    # resampled means of [0, 1] are 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4
+    iv = bootstrap_mean([0.0, 1.0], n_boot=20_000)
+    assert (iv.low, iv.high) == (0.0, 1.0)
+    iv = bootstrap_mean([0.0, 1.0], n_boot=20_000, confidence=0.4)  # 30 % and 70 % quantiles
+    assert (iv.low, iv.high) == (0.5, 0.5)
+
+
+def test_interval_width_matches_the_standard_error_of_the_mean():
+    x = np.random.default_rng(1).normal(3.0, 2.0, size=400)
+    iv = bootstrap_mean(x)
+    half_width = (iv.high - iv.low) / 2
+    assert half_width == pytest.approx(1.96 * x.std(ddof=1) / np.sqrt(x.size), rel=0.1)
+    assert iv.low < 3.0 < iv.high
+
+
+def test_interval_covers_the_true_mean_about_95_percent_of_the_time():
+    rng = np.random.default_rng(2)
+    covered = 0
+    for i in range(200):
+        iv = bootstrap_mean(rng.normal(0.0, 1.0, size=60), n_boot=1000, seed=i)
+        covered += iv.low < 0.0 < iv.high
+    assert 0.88 <= covered / 200 <= 0.99
+
+
+def test_paired_bootstrap_signs_the_effect_towards_the_better_method():
+    base = np.array([0.20, 0.30, 0.25, 0.40])
+    better = base - 0.05
+    assert paired_bootstrap(base, better, lower_is_better=True).effect == pytest.approx(0.05)
+    assert paired_bootstrap(base, better, lower_is_better=False).effect == pytest.approx(-0.05)
+    iv = paired_bootstrap(base, better, lower_is_better=True)
+    assert iv.low == pytest.approx(0.05) and iv.high == pytest.approx(0.05)
+
+
+def test_unpaired_bootstrap_effect_is_the_difference_of_means():
+    iv = unpaired_bootstrap([1.0, 1.2, 0.8], [0.5, 0.7, 0.3], lower_is_better=True)
+    assert iv.effect == pytest.approx(0.5)
+    assert iv.low > 0
+
+
+def _write(root, rel, values, subset=None, metric="abs_rel"):
+    path = root / rel
+    path.parent.mkdir(parents=True, exist_ok=True)
+    df = pd.DataFrame({"item": range(len(values)), metric: values})
+    if subset:
+        df["subset"] = subset
+    df.to_csv(path, index=False)
+    return rel
+
+
+def test_verdicts_follow_the_interval(tmp_path):
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.1, 0.2, 200)
+    b = _write(tmp_path, "ch/per_image/base.csv", base)
+    better = _write(tmp_path, "ch/per_image/better.csv", base - 0.02 + rng.normal(0, 0.005, 200))
+    worse = _write(tmp_path, "ch/per_image/worse.csv", base + 0.02 + rng.normal(0, 0.005, 200))
+    same = _write(tmp_path, "ch/per_image/same.csv", base + rng.normal(0, 0.01, 200))
+    assert paired_improvement(tmp_path, b, better, ["abs_rel"], subset=None).verdict == "reproduced"
+    assert paired_improvement(tmp_path, b, worse, ["abs_rel"], subset=None).verdict == "not reproduced"
+    assert paired_improvement(tmp_path, b, same, ["abs_rel"], subset=None).verdict == "inconclusive"
+    assert paired_improvement(tmp_path, b, "ch/per_image/absent.csv", ["abs_rel"]).verdict == "not measured yet"
+    assert grows_with(tmp_path, [better, b, worse], "abs_rel", subset=None).verdict == "reproduced"
+    assert grows_with(tmp_path, [worse, b], "abs_rel", subset=None).verdict == "not reproduced"
+
+
+def test_equivalence_within_a_margin(tmp_path):
+    rng = np.random.default_rng(0)
+    ate = rng.uniform(0.01, 0.02, 300)
+    a = _write(tmp_path, "p/base.csv", ate, metric="ate")
+    close = _write(tmp_path, "p/close.csv", ate * 1.02, metric="ate")
+    far = _write(tmp_path, "p/far.csv", ate * 1.6, metric="ate")
+    assert equivalent(tmp_path, a, close, "ate", 0.2).verdict == "reproduced"
+    assert equivalent(tmp_path, a, far, "ate", 0.2).verdict == "not reproduced"
+
+
+def test_ledger_without_results_is_all_not_measured(tmp_path):
+    ledger = evaluate_all(tmp_path)
+    assert set(ledger) == set(REGISTRY) and len(ledger) == 19
+    for cid, c in ledger.items():
+        assert c["verdict"] == "not measured yet", cid
+        assert c["effect"] is None and c["interval"] is None and c["files"], cid
+
+
+def test_a_measured_claim_gets_a_real_verdict(tmp_path):
+    rng = np.random.default_rng(3)
+    a5 = rng.uniform(0.2, 0.3, 100)
+    for run, values in {"A5": a5, "A6": a5 * 0.8}.items():
+        df = pd.DataFrame({"item": range(100), "subset": "dynamic", "abs_rel": values, "rmse": values * 20,
+                           "rmse_log": values})
+        (tmp_path / "ch4/per_image").mkdir(parents=True, exist_ok=True)
+        df.to_csv(tmp_path / f"ch4/per_image/{run}.csv", index=False)
+    c41 = evaluate_all(tmp_path)["C4.1"]
+    assert c41["verdict"] == "reproduced"
+    assert c41["effect"] == pytest.approx(float(np.mean(a5 * 0.2)))
+    assert list(c41["files"]) == ["ch4/per_image/A5.csv", "ch4/per_image/A6.csv"]

@@ -1,0 +1,91 @@
+"""params.yaml schema: presets are complete and valid; bad values stop with one line naming the key."""
+
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from depthcast.config import PRESETS, ConfigError, dump_params, load_params, preset, validate
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_roundtrips_through_yaml(tmp_path, name):
+    path = tmp_path / "params.yaml"
+    path.write_text(dump_params(preset(name)))
+    assert load_params(path) == preset(name)
+
+
+def test_committed_params_are_the_cpu_preset():
+    assert load_params("params.yaml") == preset("cpu")
+
+
+def _cpu_with(dotted: str, value):
+    raw = preset("cpu").model_dump()
+    *parents, leaf = dotted.split(".")
+    node = raw
+    for p in parents:
+        node = node[p]
+    if value is KeyError:
+        del node[leaf]
+    else:
+        node[leaf] = value
+    return raw
+
+
+@pytest.mark.parametrize(
+    "key, value, expected",
+    [
+        ("train.lr", -1e-3, "train.lr: Input should be greater than 0"),
+        ("train.batch_size", 0, "train.batch_size: Input should be greater than 0"),
+        ("train.batch_size", 8.0, "train.batch_size: Input should be a valid integer"),
+        ("train.lr", "1e-4", "train.lr: Input should be a valid number"),  # YAML's 1e-4 is a string
+        ("data.width", 330, "data.width: must be a multiple of 32"),
+        ("data.source", "kitty", "data.source: Input should be 'synth' or 'real'"),
+        ("eval.max_depth", 1e-4, "eval: max_depth (0.0001) must exceed min_depth"),
+        ("train.learning_rate", 1e-3, "train.learning_rate: unknown key"),
+        ("train.lr", KeyError, "train.lr: missing key"),
+    ],
+)
+def test_bad_values_name_the_key(key, value, expected):
+    with pytest.raises(ConfigError) as err:
+        validate(_cpu_with(key, value))
+    msg = str(err.value)
+    assert msg.startswith(expected), msg
+    assert "\n" not in msg
+
+
+def test_cli_rejects_bad_params_before_any_work(tmp_path):
+    raw = _cpu_with("train.lr", -0.5)
+    bad = tmp_path / "params.yaml"
+    bad.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "results"
+    proc = subprocess.run([sys.executable, "-m", "depthcast", "background", "--params", str(bad)],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "train.lr" in lines[0] and "greater than 0" in lines[0], proc.stderr
+    assert not out.exists()
+
+
+def test_params_command_writes_a_complete_file(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke", "-o", "p.yaml"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert load_params(tmp_path / "p.yaml") == preset("smoke")
+
+
+def test_help_lists_the_commands():
+    proc = subprocess.run([sys.executable, "-m", "depthcast", "--help"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0
+    for command in ("params", "validate", "background", "notebook", "claims", "bench", "kernel"):
+        assert command in proc.stdout
+
+
+def test_missing_and_malformed_files_are_one_line_errors(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_params(tmp_path / "nope.yaml")
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("train: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_params(broken)

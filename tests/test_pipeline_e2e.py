@@ -1,0 +1,77 @@
+"""End to end: the tracked tree, the smoke preset, `dvc repro` from nothing, every output there."""
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+
+
+def _run(cmd, cwd, env, timeout=480):
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc.stdout
+
+
+def _declared_outputs(dvc_yaml: Path) -> list[str]:
+    outs = []
+    for stage in yaml.safe_load(dvc_yaml.read_text())["stages"].values():
+        for kind in ("outs", "metrics", "plots"):
+            for entry in stage.get(kind, []):
+                outs.append(next(iter(entry)) if isinstance(entry, dict) else entry)
+    return outs
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def smoke_repo(tmp_path_factory):
+    """A copy of the project's files (tracked or not ignored), without any result, on the smoke preset."""
+    repo = tmp_path_factory.mktemp("repo")
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+                           cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
+    for rel in filter(None, files):
+        src = ROOT / rel
+        if src.is_file() and not rel.startswith("results/") and rel != "dvc.lock":
+            (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, repo / rel)
+    env = dict(os.environ, PYTHONPATH=str(repo / "src"),
+               PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    _run(["git", "init", "-q"], repo, env)
+    _run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], repo, env)
+    dvc = [sys.executable, "-m", "dvc"]
+    _run([*dvc, "repro"], repo, env)
+    return repo, env, dvc
+
+
+def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
+    repo, env, dvc = smoke_repo
+    outs = _declared_outputs(repo / "dvc.yaml")
+    assert outs
+    for out in outs:
+        path = repo / out
+        assert path.exists(), out
+        if path.is_dir():
+            assert any(path.iterdir()), f"{out} is empty"
+    assert "up to date" in _run([*dvc, "status"], repo, env)
+    assert (repo / "results/background/tables/tab_depth_metrics.md").read_text().count("thesis (reported)") == 7
+
+
+def test_notebook_reruns_give_identical_files(smoke_repo):
+    repo, env, dvc = smoke_repo
+    files = [repo / "results/background/background.ipynb", repo / "results/background/background.html",
+             repo / "results/background/figures/fig_depth_metrics_example.png"]
+    before = [_digest(f) for f in files]
+    _run([*dvc, "repro", "--force", "--single-item", "notebook_background"], repo, env)
+    assert [_digest(f) for f in files] == before
+    ipynb = files[0].read_text()
+    assert "start_time" not in ipynb and "end_time" not in ipynb

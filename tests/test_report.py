@@ -1,0 +1,58 @@
+"""Rendering helpers: notebook execution leaves nothing half-written; tables carry their sources;
+the benchmark harness checks its two implementations agree."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from depthcast import bench
+from depthcast.config import preset
+from depthcast.report.notebooks import NotebookError, execute
+from depthcast.report.tables import MEASURED, THESIS, label_to_name, with_sources, write_table
+
+NOTEBOOK = """# %% tags=["parameters"]
+value = 1
+
+# %%
+assert value == 1, "value must be 1"
+print("ran with", value)
+"""
+
+
+@pytest.mark.timeout(180)
+def test_notebook_executes_and_a_failing_one_leaves_no_output(tmp_path):
+    (tmp_path / "nb").mkdir()
+    (tmp_path / "nb" / "demo.py").write_text(NOTEBOOK)
+    out = execute("demo", {"value": 1}, notebooks=tmp_path / "nb", results=tmp_path / "res")
+    assert [p.name for p in out] == ["demo.ipynb", "demo.html"]
+    assert "ran with 1" in out[0].read_text()
+    for p in out:
+        p.unlink()
+    with pytest.raises(NotebookError, match="AssertionError: value must be 1") as err:
+        execute("demo", {"value": 2}, notebooks=tmp_path / "nb", results=tmp_path / "res")
+    assert "\n" not in str(err.value)
+    assert sorted(p.name for p in (tmp_path / "res" / "demo").iterdir()) == []
+
+
+def test_tables_are_named_after_the_label_and_say_where_rows_come_from(tmp_path):
+    measured = pd.DataFrame({"method": ["ours"], "abs_rel": [0.1234567]})
+    reported = pd.DataFrame({"method": ["ours"], "abs_rel": [0.115]})
+    df = with_sources(measured, reported)
+    assert list(df["source"]) == [MEASURED, THESIS]
+    paths = write_table(df, "ch4", "tab:staticVSdynamic", root=tmp_path)
+    assert label_to_name("tab:staticVSdynamic") == "tab_staticVSdynamic"
+    assert paths["csv"] == tmp_path / "ch4/tables/tab_staticVSdynamic.csv"
+    assert pd.read_csv(paths["csv"])["abs_rel"].tolist() == [0.1234567, 0.115]
+    assert "0.1235" in paths["md"].read_text() and "\\label{tab:staticVSdynamic}" in paths["tex"].read_text()
+
+
+@pytest.mark.timeout(180)
+def test_depth_metric_benchmark_writes_its_json(tmp_path):
+    cfg = preset("smoke").bench.model_copy(update={"repeats": 1, "n_images": 1})
+    out = bench.run("depth_metrics", cfg, out_dir=tmp_path)
+    res = json.loads(out.read_text())
+    assert res["machine"]["torch_threads"] >= 1
+    assert res["results"]["speedup_ratio"] > 0  # the values were checked equal inside the benchmark
+    with pytest.raises(FileNotFoundError, match="known: depth_metrics"):
+        bench.run("nope", cfg, out_dir=tmp_path)

@@ -1,0 +1,238 @@
+"""Tests of the shared training loop ``depthcast.training`` (DESIGN §8: torchrun, atomic
+checkpoints, exact resume after a kill, weights_only loading, NaN handling)."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import training_toy as toy
+from depthcast.config import ConfigError
+from depthcast.training import (
+    CHECKPOINT_NAME,
+    METRICS_NAME,
+    WEIGHTS_NAME,
+    CheckpointError,
+    NonFiniteLossError,
+    atomic_write,
+    capture_rng,
+    load_checkpoint,
+    local_batch_size,
+    restore_rng,
+    save_checkpoint,
+    state_dict_sha256,
+)
+from depthcast.training.checkpoint import FORMAT_VERSION
+
+TOY = Path(__file__).with_name("training_toy.py")
+SRC = Path(__file__).resolve().parents[1] / "src"
+SUBPROCESS_TIMEOUT = 90
+
+
+def _env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("TOY_", "RANK", "WORLD_SIZE", "LOCAL_RANK"))}
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["OMP_NUM_THREADS"] = "1"
+    env.update(extra)
+    return env
+
+
+def _start(args: list[str], *, torchrun: int = 0, **env: str) -> subprocess.Popen:
+    launcher = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={torchrun}"] \
+        if torchrun else [sys.executable]
+    return subprocess.Popen(launcher + [str(TOY), *args], env=_env(**env), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _finish(proc: subprocess.Popen) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"toy run timed out after {SUBPROCESS_TIMEOUT}s\n{err[-3000:]}")
+    return proc.returncode, out, err
+
+
+def _result(out: str) -> dict:
+    lines = [ln for ln in out.splitlines() if ln.startswith("RESULT ")]
+    assert len(lines) == 1, out  # printed by rank 0 only
+    return json.loads(lines[0].removeprefix("RESULT "))
+
+
+def _ok(proc: subprocess.Popen) -> dict:
+    rc, out, err = _finish(proc)
+    assert rc == 0, err[-3000:]
+    return _result(out)
+
+
+def _without_resume(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if k != "resumed_from_step"}
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp_dir(tmp_path, monkeypatch):
+    # Runs (and their subprocesses) start outside the project's git repository.
+    monkeypatch.chdir(tmp_path)
+
+
+# ------------------------------------------------------------------------------------ unit tests
+
+
+def test_local_batch_size_splits_global_batch():
+    assert local_batch_size(8, 1) == 8
+    assert local_batch_size(8, 2) == 4
+    with pytest.raises(ConfigError, match=r"batch_size: global batch 6 is not divisible by the 4"):
+        local_batch_size(6, 4)
+
+
+def _toy_state(step: int) -> dict:
+    model = toy.build_model(0.0)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    model(torch.randn(3, toy.N_IN)).sum().backward()
+    opt.step()
+    return {"format": FORMAT_VERSION, "step": step, "epoch": 0, "batch_in_epoch": step, "model": model.state_dict(),
+            "optimizer": opt.state_dict(), "scheduler": None, "rng": [capture_rng()], "loss": 0.5}
+
+
+def test_checkpoint_roundtrip_is_atomic_and_weights_only(tmp_path):
+    path = tmp_path / "ckpt" / CHECKPOINT_NAME
+    state = _toy_state(3)
+    save_checkpoint(path, state)
+    assert sorted(p.name for p in path.parent.iterdir()) == [CHECKPOINT_NAME]  # no temporaries left
+    raw = torch.load(path, weights_only=True)  # plain tensors/numbers only
+    loaded = load_checkpoint(path)
+    assert loaded["step"] == raw["step"] == 3
+    assert state_dict_sha256(loaded["model"]) == state_dict_sha256(state["model"])
+    assert torch.equal(loaded["optimizer"]["state"][0]["exp_avg"], state["optimizer"]["state"][0]["exp_avg"])
+
+    # A writer that dies half-way leaves the previous checkpoint intact and no temporary behind.
+    def broken(f):
+        f.write(b"half a checkpoint")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write(path, broken)
+    assert load_checkpoint(path)["step"] == 3
+    assert sorted(p.name for p in path.parent.iterdir()) == [CHECKPOINT_NAME]
+
+
+def test_rng_state_roundtrip_through_weights_only_file(tmp_path):
+    torch.manual_seed(1), np.random.seed(2), random.seed(3)
+    np.random.randn()  # leave a cached Gaussian in NumPy's state
+    path = tmp_path / "rng.pt"
+    torch.save(capture_rng(), path)
+    first = (torch.rand(4), np.random.randn(4), [random.random() for _ in range(4)])
+    restore_rng(torch.load(path, weights_only=True))
+    again = (torch.rand(4), np.random.randn(4), [random.random() for _ in range(4)])
+    assert torch.equal(first[0], again[0]) and np.array_equal(first[1], again[1]) and first[2] == again[2]
+
+
+class _Evil:
+    pass
+
+
+def test_load_checkpoint_refuses_arbitrary_objects(tmp_path):
+    path = tmp_path / CHECKPOINT_NAME
+    torch.save({"format": FORMAT_VERSION, "payload": _Evil()}, path)
+    with pytest.raises(CheckpointError, match=CHECKPOINT_NAME):
+        load_checkpoint(path)
+    path.write_bytes(b"not a zip file")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(path)
+
+
+# ------------------------------------------------------------------------------ in-process runs
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
+    run = tmp_path / "nan"
+    with pytest.raises(NonFiniteLossError, match=r"step 8: loss is nan.*step 5"):
+        toy.main(["--run-dir", str(run), "--checkpoint-every", "5", "--nan-at-step", "8"])
+    ckpt = torch.load(run / CHECKPOINT_NAME, weights_only=True)
+    assert ckpt["step"] == 5  # not overwritten at the NaN step
+    assert not (run / METRICS_NAME).exists() and not (run / WEIGHTS_NAME).exists()
+    # ... and it holds exactly the weights of a clean 5-step run.
+    clean = toy.main(["--run-dir", str(tmp_path / "clean"), "--max-steps", "5", "--checkpoint-every", "5"])
+    assert state_dict_sha256(ckpt["model"]) == clean["weights_sha256"]
+
+
+def test_run_touches_neither_git_nor_dvc(tmp_path):
+    """dvclive alone would `dvc init` + `git add` in a git repo without .dvc; ours must not."""
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    result = toy.main(["--run-dir", "runs/toy", "--max-steps", "2", "--log-every", "1"])
+    assert result["steps"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".git", "runs"]
+    status = subprocess.run(["git", "status", "--porcelain"], cwd=tmp_path, check=True, capture_output=True,
+                            text=True).stdout
+    assert status.splitlines() == ["?? runs/"]
+    assert (tmp_path / "runs/toy/dvclive/plots/metrics/train/loss.tsv").read_text().splitlines()[0] == "step\tloss"
+
+
+@pytest.mark.timeout(120)
+def test_resume_is_exact_with_loader_workers(tmp_path, monkeypatch):
+    """Mid-epoch stop and resume with a worker process and random augmentation in the dataset."""
+    args = ["--augment", "--num-workers", "1", "--max-steps", "12", "--checkpoint-every", "5"]
+    full = toy.main(["--run-dir", str(tmp_path / "full"), *args])
+    monkeypatch.setenv("TOY_STOP_AT_STEP", "7")
+    with pytest.raises(toy.ToyStop):
+        toy.main(["--run-dir", str(tmp_path / "cut"), *args])
+    monkeypatch.delenv("TOY_STOP_AT_STEP")
+    resumed = toy.main(["--run-dir", str(tmp_path / "cut"), *args])
+    assert resumed["resumed_from_step"] == 5
+    assert _without_resume(resumed) == _without_resume(full)
+
+
+# ------------------------------------------------------------------------------- subprocess runs
+
+
+@pytest.mark.timeout(3 * SUBPROCESS_TIMEOUT)
+def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
+    # 64 samples / batch 8 = 8 steps per epoch: the kill at 13 comes mid-epoch, after the step-10 checkpoint.
+    args = ["--augment", "--max-steps", "20", "--checkpoint-every", "5", "--log-every", "2"]
+    full_dir, cut_dir = tmp_path / "full", tmp_path / "cut"
+    full_proc = _start(["--run-dir", str(full_dir), *args])
+    killed = _start(["--run-dir", str(cut_dir), *args], TOY_KILL_AT_STEP="13")
+    rc, out, _ = _finish(killed)
+    assert rc == -9 and "RESULT" not in out
+    assert torch.load(cut_dir / CHECKPOINT_NAME, weights_only=True)["step"] == 10
+    assert not (cut_dir / METRICS_NAME).exists() and not (cut_dir / WEIGHTS_NAME).exists()
+
+    resumed = _ok(_start(["--run-dir", str(cut_dir), *args]))  # the same command, without the kill
+    full = _ok(full_proc)
+    assert full["resumed_from_step"] == 0 and resumed["resumed_from_step"] == 10
+    assert _without_resume(resumed) == _without_resume(full)
+    assert json.loads((cut_dir / METRICS_NAME).read_text()) == json.loads((full_dir / METRICS_NAME).read_text())
+    assert (cut_dir / WEIGHTS_NAME).read_bytes() == (full_dir / WEIGHTS_NAME).read_bytes()
+    # Curves logged between the last checkpoint and the kill are not duplicated.
+    curve = Path("dvclive/plots/metrics/train/loss.tsv")
+    assert (cut_dir / curve).read_text() == (full_dir / curve).read_text()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(2 * SUBPROCESS_TIMEOUT)
+def test_torchrun_two_processes_match_one(tmp_path):
+    # No dropout/augmentation: then 2 ranks x 4 samples see the same samples per step as 1 x 8.
+    args = ["--dropout", "0", "--max-steps", "12", "--checkpoint-every", "5"]
+    one = _start(["--run-dir", str(tmp_path / "one"), *args])
+    two = _start(["--run-dir", str(tmp_path / "two"), "--per-rank-dir", *args], torchrun=2)
+    res_two, res_one = _ok(two), _ok(one)
+    assert res_two["world_size"] == 2 and res_two["steps"] == 12
+    # Each rank was given its own run directory: only rank 0's exists.
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == ["rank0"]
+    assert sorted(p.name for p in (tmp_path / "two" / "rank0").iterdir()) == \
+        sorted([CHECKPOINT_NAME, METRICS_NAME, WEIGHTS_NAME, "dvclive"])
+    w1, w2 = load_file(tmp_path / "one" / WEIGHTS_NAME), load_file(tmp_path / "two" / "rank0" / WEIGHTS_NAME)
+    assert w1.keys() == w2.keys()
+    for k in w1:
+        torch.testing.assert_close(w2[k], w1[k], atol=1e-5, rtol=0)
+    assert res_two["final_loss"] == pytest.approx(res_one["final_loss"], abs=1e-5)
