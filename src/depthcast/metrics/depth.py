@@ -12,6 +12,7 @@ Garg (or Eigen) crop; monocular predictions are median-scaled per image,
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
@@ -135,14 +136,19 @@ class EvalProtocol:
 
 
 def crop_mask(height: int, width: int, crop: str, device=None) -> Tensor:
-    """Boolean (H, W) mask of the evaluation crop (all True for ``"none"``)."""
-    mask = torch.zeros(height, width, dtype=torch.bool, device=device)
+    """Boolean (H, W) mask of the evaluation crop (all True for ``"none"``). Do not modify it:
+    it is cached per (size, crop, device)."""
+    return _crop_mask(height, width, crop, None if device is None else str(device))
+
+
+@functools.lru_cache(maxsize=16)
+def _crop_mask(height: int, width: int, crop: str, device: str | None) -> Tensor:
     if crop == "none":
-        mask[:] = True
-        return mask
+        return torch.ones(height, width, dtype=torch.bool, device=device)
     if crop not in CROPS:
         raise ValueError(f"unknown crop {crop!r}; choose one of {', '.join([*CROPS, 'none'])}")
     top, bottom, left, right = CROPS[crop]
+    mask = torch.zeros(height, width, dtype=torch.bool, device=device)
     mask[int(top * height) : int(bottom * height), int(left * width) : int(right * width)] = True
     return mask
 
@@ -172,17 +178,18 @@ def evaluate_image(
         raise ValueError(f"gt and pred must both be (H, W), got {tuple(gt.shape)} and {tuple(pred.shape)}")
     valid = (gt > protocol.min_depth) & (gt < protocol.max_depth)
     valid &= crop_mask(*gt.shape, protocol.crop, device=gt.device)
+    # Only the valid points are touched from here on (about 5 % of a KITTI image).
     gt_v, pred_v = gt[valid].double(), pred[valid].double()
     if gt_v.numel() == 0:
         raise ValueError("no valid ground-truth points in this image under the evaluation protocol")
     scale = 1.0
     if protocol.median_scaling:
         scale = float(gt_v.median() / pred_v.median())
-    pred_all = (pred.double() * scale).clamp(protocol.min_depth, protocol.max_depth)
-    out = {"all": compute_depth_errors(gt_v, pred_all[valid])}
+    pred_v = (pred_v * scale).clamp(protocol.min_depth, protocol.max_depth)
+    out = {"all": compute_depth_errors(gt_v, pred_v)}
     for name, mask in (subsets or {}).items():
-        sel = valid & _as_tensor(mask).bool()
-        out[name] = compute_depth_errors(gt[sel].double(), pred_all[sel]) if sel.any() else {}
+        sel = _as_tensor(mask).bool()[valid]
+        out[name] = compute_depth_errors(gt_v[sel], pred_v[sel]) if sel.any() else {}
     out["_info"] = {"scale": scale, "n_valid": int(valid.sum())}
     return out
 
