@@ -9,7 +9,7 @@ import pytest
 from depthcast import bench
 from depthcast.config import preset
 from depthcast.report.notebooks import NotebookError, execute
-from depthcast.report.tables import MEASURED, THESIS, label_to_name, with_sources, write_table
+from depthcast.report.tables import MEASURED, THESIS, label_to_name, latex_text, with_sources, write_table
 
 NOTEBOOK = """# %% tags=["parameters"]
 value = 1
@@ -56,3 +56,16 @@ def test_depth_metric_benchmark_writes_its_json(tmp_path):
     assert res["results"]["speedup_ratio"] > 0  # the values were checked equal inside the benchmark
     with pytest.raises(FileNotFoundError, match="known: depth_metrics"):
         bench.run("nope", cfg, out_dir=tmp_path)
+
+
+def test_latex_escapes_text_but_not_formulas():
+    assert latex_text("50% of a_b, 1.25^k") == r"50\% of a\_b, 1.25\textasciicircum{}k"
+    assert latex_text(r"$\frac{|d|}{d_i}$ & more") == r"$\frac{|d|}{d_i}$ \& more"
+    assert latex_text("costs $5") == r"costs \$5"
+
+
+def test_markdown_cells_keep_their_pipes(tmp_path):
+    df = pd.DataFrame({"formula": [r"$\frac{|d - \hat d|}{d}$"], "value": [1.0]})
+    row = write_table(df, "x", "tab:pipes", root=tmp_path)["md"].read_text().splitlines()[-1]
+    assert r"\|d - \hat d\|" in row
+    assert row.count("|") - row.count(r"\|") == 3  # two columns: three cell borders

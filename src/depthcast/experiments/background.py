@@ -50,14 +50,15 @@ def definitions() -> list[dict[str, str]]:
     """Metric name, label, formula and range, read from the metric functions' docstrings."""
     rows = []
     for m in METRICS:
-        formula = docstring_field(m.doc_source, "Formula")
-        if m.name.startswith("a"):
-            formula = formula.replace("1.25^k", f"1.25^{m.name[1]}")
-        rows.append({
-            "metric": m.name, "label": m.label, "formula": formula,
+        row = {
+            "metric": m.name, "label": m.label, "formula": docstring_field(m.doc_source, "Formula"),
             "range": docstring_field(m.doc_source, "Range"),
             "description": m.doc_source.__doc__.strip().splitlines()[0],
-        })
+        }
+        if m.name in ("a1", "a2", "a3"):  # one docstring serves the three thresholds
+            row["formula"] = row["formula"].replace("1.25^k", f"1.25^{m.name[1]}")
+            row["description"] = row["description"].replace("1.25^k", f"1.25^{m.name[1]}")
+        rows.append(row)
     return rows
 
 

@@ -66,7 +66,9 @@ def rmse_log(gt: Tensor, pred: Tensor) -> Tensor:
 
 
 def delta_accuracy(gt: Tensor, pred: Tensor, power: int) -> Tensor:
-    """Share of points whose ratio to the GT is below 1.25^k (k = ``power``).
+    """Share of points within a factor 1.25^k of the GT.
+
+    ``k`` is ``power`` (1, 2, 3 for the three reported thresholds).
 
     Formula: $\\frac{1}{N}\\sum_i \\mathbb{1}\\left[\\max(\\frac{d_i}{\\hat d_i}, \\frac{\\hat d_i}{d_i}) < 1.25^k\\right]$
     Range: [0, 1], higher is better.

@@ -35,6 +35,20 @@ def with_sources(measured: pd.DataFrame, reference: pd.DataFrame | None) -> pd.D
     return df[[SOURCE, *[c for c in df.columns if c != SOURCE]]]
 
 
+_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "#": r"\#", "_": r"\_",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def latex_text(text: str) -> str:
+    """Escape LaTeX's special characters outside ``$...$``; formulas inside pass through."""
+    parts = text.split("$")
+    if len(parts) % 2 == 0:  # unbalanced dollars: all of it is text
+        return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text).replace("$", r"\$")
+    for i in range(0, len(parts), 2):
+        parts[i] = "".join(_LATEX_SPECIAL.get(ch, ch) for ch in parts[i])
+    return "$".join(parts)
+
+
 def write_table(df: pd.DataFrame, chapter: str, label: str, caption: str = "",
                 root: Path = RESULTS, float_format: str = "{:.4g}") -> dict[str, Path]:
     """Write ``results/<chapter>/tables/<label>.{csv,md,tex}``; returns the paths."""
@@ -43,10 +57,13 @@ def write_table(df: pd.DataFrame, chapter: str, label: str, caption: str = "",
     stem = out / label_to_name(label)
     paths = {"csv": stem.with_suffix(".csv"), "md": stem.with_suffix(".md"), "tex": stem.with_suffix(".tex")}
     df.to_csv(paths["csv"], index=False)
-    fmt = lambda v: float_format.format(v) if isinstance(v, float) else v  # noqa: E731
-    shown = df.apply(lambda col: col.map(fmt))
-    md = shown.to_markdown(index=False)
+    shown = df.apply(lambda col: col.map(lambda v: float_format.format(v) if isinstance(v, float) else v))
+    # a bare "|" (as in |d - d̂|) would end a Markdown cell
+    md_cells = shown.apply(lambda col: col.map(lambda v: v.replace("|", "\\|") if isinstance(v, str) else v))
+    md = md_cells.to_markdown(index=False)
     paths["md"].write_text((f"**{label}** — {caption}\n\n" if caption else "") + md + "\n")
-    tex = shown.to_latex(index=False, escape=False, caption=caption or None, label=label)
+    tex_cells = shown.apply(lambda col: col.map(lambda v: latex_text(v) if isinstance(v, str) else v))
+    tex_cells.columns = [latex_text(str(c)) for c in shown.columns]
+    tex = tex_cells.to_latex(index=False, escape=False, caption=caption or None, label=label)
     paths["tex"].write_text(tex)
     return paths
