@@ -1,5 +1,7 @@
-# The pipeline. Each stage declares exactly the params it reads and depends on the modules it
-# imports (not on all of src/), so touching one chapter does not rerun another.
+# The pipeline. Each stage declares exactly the params it reads and depends on the modules that
+# compute its outputs (not on all of src/), so touching one chapter does not rerun another.
+# Shared plumbing is deliberately not a dep: cli.py only dispatches, config.py's schema changes
+# show up in params.yaml, io.py/errors.py do not change what is written.
 # Small results (metrics, tables, figures, executed notebooks) are committed to git
 # (cache: false); big artefacts (data, checkpoints) go to the DVC cache.
 stages:

@@ -38,8 +38,8 @@ def reference_image(gt: np.ndarray, pred: np.ndarray, p: EvalProtocol) -> dict[s
     ps = sorted(q for _, q in pairs)
     n = len(pairs)
 
-    def median(xs):  # torch.median returns the lower middle element for even counts
-        return xs[(n - 1) // 2]
+    def median(xs):  # sorted input; mean of the two middle values for even counts
+        return xs[n // 2] if n % 2 else (xs[n // 2 - 1] + xs[n // 2]) / 2
 
     s = median(gs) / median(ps)
     acc = dict.fromkeys(["abs_rel", "sq_rel", "se", "sle", "a1", "a2", "a3"], 0.0)

@@ -18,9 +18,11 @@
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
+out_root = "results"  # where tables and figures go (the runner stages them, then publishes)
 
 # %%
 import json
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -66,7 +68,7 @@ measured = pd.DataFrame([
     for d in res["definitions"]
 ])
 table = with_sources(measured, load_reference("background", LABEL)).astype(object).fillna("")
-paths = write_table(table, "background", LABEL, caption="Depth benchmark evaluation metrics")
+paths = write_table(table, "background", LABEL, caption="Depth benchmark evaluation metrics", root=Path(out_root))
 display(Markdown(paths["md"].read_text()))
 
 # %% [markdown]
@@ -117,5 +119,5 @@ axes[2].set(xscale="log", xlabel="global scale k of the prediction", ylabel="Abs
 axes[2].set_xticks(k[::4], [f"{x:g}" for x in k[::4]], minor=False)
 axes[2].minorticks_off()
 axes[2].legend()
-save_figure(fig, "background", "fig:depth_metrics_example")
+save_figure(fig, "background", "fig:depth_metrics_example", root=Path(out_root))
 plt.show()

@@ -19,10 +19,12 @@
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
+out_root = "results"  # where tables and figures go (the runner stages them, then publishes)
 claims_path = "results/claims.json"
 
 # %%
 import json
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import pandas as pd
@@ -43,7 +45,8 @@ for cid, c in ledger.items():
         "statement": c["statement"], "evidence": c["detail"],
     })
 df = pd.DataFrame(rows)
-paths = write_table(df, "claims", "claims_ledger", caption="Claims of the thesis tested on the measured results")
+paths = write_table(df, "claims", "claims_ledger", caption="Claims of the thesis tested on the measured results",
+                    root=Path(out_root))
 
 # %%
 display(df["verdict"].value_counts().rename("claims").to_frame())
@@ -73,5 +76,5 @@ ax.axvline(0, color="tab:gray", lw=0.8)
 ax.set_yticks(range(len(ids)), ids)
 ax.invert_yaxis()
 ax.set_xlabel("effect (> 0: the thesis's direction), 95 % bootstrap interval")
-save_figure(fig, "claims", "fig:claims_effects")
+save_figure(fig, "claims", "fig:claims_effects", root=Path(out_root))
 plt.show()

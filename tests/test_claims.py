@@ -6,7 +6,16 @@ import pytest
 
 from depthcast.claims import REGISTRY, evaluate_all
 from depthcast.claims.bootstrap import bootstrap_mean, paired_bootstrap, unpaired_bootstrap
-from depthcast.claims.evidence import equivalent, grows_with, paired_improvement
+from depthcast.claims.evidence import (
+    all_of,
+    equivalent,
+    grows_with,
+    paired_improvement,
+    seed_improvement,
+    share_of_items,
+    subset_gap,
+)
+from depthcast.claims.registry import ClaimResult
 
 
 def test_constant_sample_has_a_degenerate_interval():
@@ -109,3 +118,56 @@ def test_a_measured_claim_gets_a_real_verdict(tmp_path):
     assert c41["verdict"] == "reproduced"
     assert c41["effect"] == pytest.approx(float(np.mean(a5 * 0.2)))
     assert list(c41["files"]) == ["ch4/per_image/A5.csv", "ch4/per_image/A6.csv"]
+
+
+def test_subset_gap_is_positive_when_the_worse_subset_is_worse(tmp_path):
+    rng = np.random.default_rng(4)
+    static = rng.uniform(0.08, 0.12, 120)
+    df = pd.concat([pd.DataFrame({"item": range(120), "subset": "static", "abs_rel": static}),
+                    pd.DataFrame({"item": range(120), "subset": "dynamic", "abs_rel": static * 2.5})])
+    (tmp_path / "ch4/per_image").mkdir(parents=True)
+    df.to_csv(tmp_path / "ch4/per_image/run.csv", index=False)
+    res = subset_gap(tmp_path, "ch4/per_image/run.csv", "abs_rel", worse="dynamic", better="static")
+    assert res.verdict == "reproduced"
+    assert res.effect == pytest.approx(float(np.mean(static * 1.5)))
+    flipped = subset_gap(tmp_path, "ch4/per_image/run.csv", "abs_rel", worse="static", better="dynamic")
+    assert flipped.verdict == "not reproduced"
+
+
+def test_a_missing_subset_column_is_not_silently_all_points(tmp_path):
+    a = _write(tmp_path, "c/a.csv", [0.1, 0.2])
+    b = _write(tmp_path, "c/b.csv", [0.1, 0.1])
+    assert paired_improvement(tmp_path, a, b, ["abs_rel"], subset="all").effect == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="no 'subset' column"):
+        paired_improvement(tmp_path, a, b, ["abs_rel"], subset="dynamic")
+
+
+def test_share_of_items(tmp_path):
+    (tmp_path / "c").mkdir()
+    pd.DataFrame({"judged_real": [1] * 95 + [0] * 5}).to_csv(tmp_path / "c/mostly.csv", index=False)
+    pd.DataFrame({"judged_real": [1] * 5 + [0] * 95}).to_csv(tmp_path / "c/rarely.csv", index=False)
+    above = share_of_items(tmp_path, "c/mostly.csv", "judged_real", expect_above_half=True)
+    assert above.verdict == "reproduced" and above.effect == pytest.approx(0.45)
+    assert share_of_items(tmp_path, "c/rarely.csv", "judged_real", expect_above_half=True).verdict == "not reproduced"
+    assert share_of_items(tmp_path, "c/rarely.csv", "judged_real", expect_above_half=False).verdict == "reproduced"
+
+
+def test_seed_improvement_over_six_seeds(tmp_path):
+    (tmp_path / "c").mkdir()
+    base = pd.DataFrame({"seed": range(6), "rmse_log": [0.30, 0.31, 0.29, 0.32, 0.30, 0.31]})
+    base.to_csv(tmp_path / "c/base.csv", index=False)
+    base.assign(rmse_log=base["rmse_log"] - 0.05).to_csv(tmp_path / "c/ours.csv", index=False)
+    res = seed_improvement(tmp_path, "c/base.csv", "c/ours.csv", ["rmse_log"])
+    assert res.verdict == "reproduced" and res.effect == pytest.approx(0.05)
+
+
+def test_all_of_needs_every_part():
+    yes = ClaimResult("reproduced", 0.1, (0.05, 0.15), "a", ("x.csv",))
+    no = ClaimResult("not reproduced", -0.1, (-0.15, -0.05), "b", ("y.csv",))
+    maybe = ClaimResult("inconclusive", 0.0, (-0.1, 0.1), "c", ("z.csv",))
+    missing = ClaimResult("not measured yet", files=("w.csv",))
+    assert all_of([yes, yes]).verdict == "reproduced"
+    assert all_of([yes, maybe]).verdict == "inconclusive"
+    assert all_of([maybe, no]).verdict == "not reproduced"
+    assert all_of([yes, missing]).verdict == "not measured yet"
+    assert all_of([yes, no]).files == ("x.csv", "y.csv")

@@ -39,7 +39,8 @@ def _cpu_with(dotted: str, value):
         ("train.lr", -1e-3, "train.lr: Input should be greater than 0"),
         ("train.batch_size", 0, "train.batch_size: Input should be greater than 0"),
         ("train.batch_size", 8.0, "train.batch_size: Input should be a valid integer"),
-        ("train.lr", "1e-4", "train.lr: Input should be a valid number"),  # YAML's 1e-4 is a string
+        ("train.lr", "0.001", "train.lr: Input should be a valid number"),
+        ("eval.max_depth", float("inf"), "eval.max_depth: Input should be a finite number"),
         ("data.width", 330, "data.width: must be a multiple of 32"),
         ("data.source", "kitty", "data.source: Input should be 'synth' or 'real'"),
         ("eval.max_depth", 1e-4, "eval: max_depth (0.0001) must exceed min_depth"),
@@ -89,3 +90,13 @@ def test_missing_and_malformed_files_are_one_line_errors(tmp_path):
     broken.write_text("train: [unclosed\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_params(broken)
+
+
+def test_yaml_exponent_floats_and_duplicate_keys(tmp_path):
+    # `dvc exp run -S train.lr=1e-5` writes "1e-05", which plain PyYAML would read as a string
+    path = tmp_path / "params.yaml"
+    path.write_text(dump_params(preset("cpu")).replace("lr: 0.0001", "lr: 1e-05"))
+    assert load_params(path).train.lr == 1e-5
+    path.write_text(dump_params(preset("cpu")) + "seed: 3\n")
+    with pytest.raises(ConfigError, match="duplicate key 'seed'"):
+        load_params(path)

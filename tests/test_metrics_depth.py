@@ -9,6 +9,7 @@ import torch
 from depthcast.metrics.depth import (
     METRICS,
     EvalProtocol,
+    EvaluationError,
     compute_depth_errors,
     crop_mask,
     docstring_field,
@@ -47,7 +48,7 @@ def test_perfect_prediction_scores_zero_error_and_full_accuracy():
 def test_every_metric_docstring_has_formula_and_range():
     for m in METRICS:
         assert docstring_field(m.doc_source, "Formula").startswith("$")
-        assert docstring_field(m.doc_source, "Range").startswith("[")
+        assert docstring_field(m.doc_source, "Range").startswith("$[")
 
 
 def test_invalid_points_are_ignored():
@@ -115,6 +116,33 @@ def test_metrics_are_averaged_per_image_not_per_point():
     assert mean["abs_rel"] == pytest.approx(HAND["abs_rel"] / 2)
 
 
+def test_median_of_an_even_count_is_the_mean_of_the_middle_values():
+    # medians: GT (4+8)/2 = 6, pred (2+3)/2 = 2.5 -> s = 2.4 (np.median's convention, as KITTI's code)
+    gt = torch.tensor([[2.0, 4.0, 8.0, 10.0]])
+    pred = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    got = evaluate_image(gt, pred, EvalProtocol(crop="none"))
+    assert got["_info"]["scale"] == pytest.approx(2.4)
+    scaled = np.array([2.4, 4.8, 7.2, 9.6])
+    assert got["all"]["abs_rel"] == pytest.approx(np.mean(np.abs(np.array([2, 4, 8, 10]) - scaled) / [2, 4, 8, 10]))
+
+
+def test_eigen_crop_on_kitti_resolution():
+    mask = crop_mask(375, 1242, "eigen")
+    rows = mask.any(dim=1).nonzero().squeeze(1)
+    cols = mask.any(dim=0).nonzero().squeeze(1)
+    # int(0.3324324*375)=124, int(0.91351351*375)=342, int(0.0359477*1242)=44, int(0.96405229*1242)=1197
+    assert (rows.min().item(), rows.max().item() + 1) == (124, 342)
+    assert (cols.min().item(), cols.max().item() + 1) == (44, 1197)
+
+
 def test_no_valid_point_is_a_clear_error():
-    with pytest.raises(ValueError, match="no valid"):
+    with pytest.raises(EvaluationError, match="no valid"):
         evaluate_image(torch.zeros(4, 4), torch.ones(4, 4), NO_CROP)
+
+
+def test_bad_predictions_are_rejected():
+    gt = torch.full((2, 2), 10.0)
+    with pytest.raises(EvaluationError, match="NaN or infinite"):
+        evaluate_image(gt, torch.tensor([[1.0, float("nan")], [1.0, 1.0]]), NO_CROP)
+    with pytest.raises(EvaluationError, match="cannot median-scale"):
+        evaluate_image(gt, torch.zeros(2, 2), EvalProtocol(crop="none"))

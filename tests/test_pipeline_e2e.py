@@ -46,6 +46,7 @@ def smoke_repo(tmp_path_factory):
             shutil.copy2(src, repo / rel)
     env = dict(os.environ, PYTHONPATH=str(repo / "src"),
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as on a user's machine: __pycache__ in the deps' folders
     _run(["git", "init", "-q"], repo, env)
     _run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], repo, env)
     dvc = [sys.executable, "-m", "dvc"]
@@ -62,6 +63,7 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
         assert path.exists(), out
         if path.is_dir():
             assert any(path.iterdir()), f"{out} is empty"
+    assert list((repo / "src/depthcast/report").glob("__pycache__/*.pyc")), "byte-code was not written"
     assert "up to date" in _run([*dvc, "status"], repo, env)
     assert (repo / "results/background/tables/tab_depth_metrics.md").read_text().count("thesis (reported)") == 7
 

@@ -2,6 +2,7 @@
 the benchmark harness checks its two implementations agree."""
 
 import json
+import shutil
 
 import pandas as pd
 import pytest
@@ -13,26 +14,34 @@ from depthcast.report.tables import MEASURED, THESIS, label_to_name, latex_text,
 
 NOTEBOOK = """# %% tags=["parameters"]
 value = 1
+out_root = "results"
 
 # %%
-assert value == 1, "value must be 1"
+import pathlib
+table = pathlib.Path(out_root) / "demo" / "tables" / "tab_demo.csv"
+table.parent.mkdir(parents=True)
+table.write_text("a\\n1\\n")
+
+# %%
+assert value == 1, "value must be 1\\nsecond line"
 print("ran with", value)
 """
 
 
 @pytest.mark.timeout(180)
-def test_notebook_executes_and_a_failing_one_leaves_no_output(tmp_path):
+def test_notebook_publishes_all_or_nothing(tmp_path):
     (tmp_path / "nb").mkdir()
     (tmp_path / "nb" / "demo.py").write_text(NOTEBOOK)
-    out = execute("demo", {"value": 1}, notebooks=tmp_path / "nb", results=tmp_path / "res")
-    assert [p.name for p in out] == ["demo.ipynb", "demo.html"]
-    assert "ran with 1" in out[0].read_text()
-    for p in out:
-        p.unlink()
-    with pytest.raises(NotebookError, match="AssertionError: value must be 1") as err:
-        execute("demo", {"value": 2}, notebooks=tmp_path / "nb", results=tmp_path / "res")
-    assert "\n" not in str(err.value)
-    assert sorted(p.name for p in (tmp_path / "res" / "demo").iterdir()) == []
+    res = tmp_path / "res"
+    out = execute("demo", {"value": 1}, notebooks=tmp_path / "nb", results=res)
+    assert [p.name for p in out] == ["demo.html", "demo.ipynb", "tables"]
+    assert "ran with 1" in (res / "demo/demo.ipynb").read_text()
+    assert (res / "demo/tables/tab_demo.csv").read_text() == "a\n1\n"
+    assert sorted(p.name for p in res.iterdir()) == ["demo"]  # no staging left behind
+    shutil.rmtree(res)
+    with pytest.raises(NotebookError, match="cell 4 raised AssertionError: value must be 1$"):
+        execute("demo", {"value": 2}, notebooks=tmp_path / "nb", results=res)
+    assert list(res.iterdir()) == []  # the table written before the failing cell was not published
 
 
 def test_tables_are_named_after_the_label_and_say_where_rows_come_from(tmp_path):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -23,7 +24,6 @@ from depthcast.training import (
     WEIGHTS_NAME,
     CheckpointError,
     NonFiniteLossError,
-    atomic_write,
     capture_rng,
     load_checkpoint,
     local_batch_size,
@@ -31,6 +31,7 @@ from depthcast.training import (
     save_checkpoint,
     state_dict_sha256,
 )
+from depthcast.io import atomic_write
 from depthcast.training.checkpoint import FORMAT_VERSION
 
 TOY = Path(__file__).with_name("training_toy.py")
@@ -49,15 +50,16 @@ def _env(**extra: str) -> dict[str, str]:
 def _start(args: list[str], *, torchrun: int = 0, **env: str) -> subprocess.Popen:
     launcher = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={torchrun}"] \
         if torchrun else [sys.executable]
+    # own session: on a timeout the whole group (torchrun and its ranks) can be killed
     return subprocess.Popen(launcher + [str(TOY), *args], env=_env(**env), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
 def _finish(proc: subprocess.Popen) -> tuple[int, str, str]:
     try:
         out, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        os.killpg(proc.pid, signal.SIGKILL)
         out, err = proc.communicate()
         pytest.fail(f"toy run timed out after {SUBPROCESS_TIMEOUT}s\n{err[-3000:]}")
     return proc.returncode, out, err

@@ -9,7 +9,6 @@ ratios, not absolute times, are what gets quoted.
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import platform
 import statistics
@@ -18,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 from depthcast.config import BenchConfig
+from depthcast.io import atomic_write_json
 
 OUT = Path("results/bench")
 
@@ -63,7 +63,4 @@ def run(name: str, cfg: BenchConfig, benchmarks_dir: Path = Path("benchmarks"), 
     spec.loader.exec_module(module)
     result = {"benchmark": name, "machine": machine(), "config": cfg.model_dump(),
               "results": module.run(cfg, make_timer(cfg.repeats))}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / f"{name}.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    return out
+    return atomic_write_json(out_dir / f"{name}.json", result)

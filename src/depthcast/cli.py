@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from depthcast.config import DEFAULT_PARAMS, PRESETS, ConfigError, dump_params, load_params, preset
+from depthcast.errors import UserError
+from depthcast.io import atomic_write_json, atomic_write_text
 
 
 def _params(args) -> int:
@@ -15,7 +16,7 @@ def _params(args) -> int:
     if args.output == "-":
         sys.stdout.write(text)
     else:
-        Path(args.output).write_text(text)
+        atomic_write_text(args.output, text)
         print(f"wrote {args.output} (preset {args.preset})", file=sys.stderr)
     return 0
 
@@ -48,11 +49,7 @@ def _claims(args) -> int:
     from depthcast.claims import evaluate_all
 
     ledger = evaluate_all(args.results)
-    out = Path(args.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(ledger, indent=2, ensure_ascii=False) + "\n")
-    tmp.replace(out)
+    out = atomic_write_json(args.output, ledger, ensure_ascii=False)
     counts: dict[str, int] = {}
     for c in ledger.values():
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
@@ -111,10 +108,6 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"depthcast: bad parameters: {err}", file=sys.stderr)
         return 2
-    except Exception as err:  # one clear line for the known failure kinds, a traceback otherwise
-        from depthcast.report.notebooks import NotebookError
-
-        if isinstance(err, (NotebookError, FileNotFoundError)):
-            print(f"depthcast: {err}", file=sys.stderr)
-            return 1
-        raise
+    except (UserError, FileNotFoundError) as err:  # bad input: one line; anything else is a bug
+        print(f"depthcast: {err}", file=sys.stderr)
+        return 1

@@ -8,11 +8,14 @@ the key, before a stage does any work.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from depthcast.errors import UserError
 
 PRESETS = ("smoke", "cpu", "paper")
 DEFAULT_PARAMS = Path("params.yaml")
@@ -26,13 +29,13 @@ PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """A bad ``params.yaml``; ``str(err)`` is one line naming the key and the problem."""
 
 
 class Section(BaseModel):
-    # strict: YAML's "1e-4" is a string, "8.0" is not a batch size; say so instead of coercing.
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    # strict: "8.0" is not a batch size nor "yes" a boolean; say so instead of coercing.
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class DataConfig(Section):
@@ -171,15 +174,41 @@ def validate(raw: Any) -> Params:
         raise ConfigError(_one_line(err)) from None
 
 
+class _ParamsLoader(yaml.SafeLoader):
+    """YAML 1.1 safe loading, plus YAML 1.2 floats and no duplicate keys.
+
+    PyYAML reads ``1e-05`` (what ``dvc exp run -S train.lr=1e-5`` writes) as a string, and lets a
+    repeated key silently replace the first one.
+    """
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (line {key_node.start_mark.line + 1})", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+_ParamsLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),  # 1e-5, 2E+3, 1.5e-4
+    list("-+0123456789"),
+)
+
+
 def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
     """Read and validate ``params.yaml``."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: not found; write one with `python -m depthcast params --preset cpu`")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.load(path.read_text(), Loader=_ParamsLoader)
     except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML ({problem})") from None
     try:
         return validate(raw)
     except ConfigError as err:

@@ -47,10 +47,27 @@ def _missing(root: Path, files: Sequence[str]) -> list[str]:
 
 
 def _read(root: Path, rel: str, key: str, subset: str | None) -> pd.DataFrame:
+    """Rows of one subset (a file without a ``subset`` column holds only ``all``)."""
     df = pd.read_csv(root / rel)
-    if subset is not None and "subset" in df.columns:
-        df = df[df["subset"] == subset]
+    if subset is not None:
+        if "subset" in df.columns:
+            df = df[df["subset"] == subset]
+        elif subset != "all":
+            raise ValueError(f"{rel}: no 'subset' column, so no '{subset}' rows to test")
     return df.set_index(key).sort_index()
+
+
+def _paired_items(root: Path, files: Sequence[str], subset: str | None) -> tuple[list[pd.DataFrame], pd.Index]:
+    """The files' rows and the items they all share (a paired test needs the same items)."""
+    frames = [_read(root, f, "item", subset) for f in files]
+    common = frames[0].index
+    for f in frames[1:]:
+        common = common.intersection(f.index)
+    return frames, common
+
+
+def _no_common_items(files: Sequence[str]) -> ClaimResult:
+    return ClaimResult("inconclusive", detail="the result files share no item to pair", files=tuple(files))
 
 
 def _combine(intervals: dict[str, Interval], files: Sequence[str], extra: str = "") -> ClaimResult:
@@ -67,10 +84,9 @@ def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence
     files = [baseline, method]
     if miss := _missing(root, files):
         return not_measured(files, f"missing: {', '.join(miss)}")
-    a, b = _read(root, baseline, "item", subset), _read(root, method, "item", subset)
-    common = a.index.intersection(b.index)
+    (a, b), common = _paired_items(root, files, subset)
     if len(common) == 0:
-        return ClaimResult("inconclusive", detail="no item in common between the two result files", files=tuple(files))
+        return _no_common_items(files)
     ivs = {m: paired_bootstrap(a.loc[common, m], b.loc[common, m], LOWER_IS_BETTER[m]) for m in metrics}
     return _combine(ivs, files, extra)
 
@@ -91,10 +107,11 @@ def grows_with(root: Path, runs_in_order: Sequence[str], metric: str, subset: st
     files = list(runs_in_order)
     if miss := _missing(root, files):
         return not_measured(files, f"missing: {', '.join(miss)}")
-    frames = [_read(root, f, "item", subset) for f in files]
+    frames, common = _paired_items(root, files, subset)
+    if len(common) == 0:
+        return _no_common_items(files)
     ivs = {}
     for (fa, a), (fb, b) in zip(zip(files, frames), zip(files[1:], frames[1:])):
-        common = a.index.intersection(b.index)
         # effect > 0 when the later run is worse: "improvement" of the earlier one over the later
         ivs[f"{Path(fa).stem}→{Path(fb).stem}"] = paired_bootstrap(b.loc[common, metric], a.loc[common, metric],
                                                                    LOWER_IS_BETTER[metric])
@@ -119,8 +136,9 @@ def equivalent(root: Path, baseline: str, method: str, metric: str, rel_margin: 
     files = [baseline, method]
     if miss := _missing(root, files):
         return not_measured(files, f"missing: {', '.join(miss)}")
-    a, b = _read(root, baseline, "item", None), _read(root, method, "item", None)
-    common = a.index.intersection(b.index)
+    (a, b), common = _paired_items(root, files, None)
+    if len(common) == 0:
+        return _no_common_items(files)
     margin = rel_margin * float(np.mean(a.loc[common, metric]))
     d = paired_bootstrap(a.loc[common, metric], b.loc[common, metric], lower_is_better=True)
     # |Δ| over the interval [d.low, d.high]: largest at an end, smallest at 0 if it straddles 0
@@ -136,8 +154,10 @@ def subset_gap(root: Path, rel: str, metric: str, worse: str, better: str, extra
         return not_measured([rel], f"missing: {', '.join(miss)}")
     w, b = _read(root, rel, "item", worse), _read(root, rel, "item", better)
     common = w.index.intersection(b.index)
+    if len(common) == 0:
+        return _no_common_items([rel])
+    # "improvement" of `better` over `worse`: > 0 when `worse` really is worse
     iv = paired_bootstrap(w.loc[common, metric], b.loc[common, metric], LOWER_IS_BETTER[metric])
-    iv = Interval(-iv.effect, -iv.high, -iv.low, iv.n)  # > 0 when `worse` really is worse
     return _combine({f"{metric} {worse} − {better}": iv}, [rel], extra)
 
 

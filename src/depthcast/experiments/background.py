@@ -10,13 +10,13 @@ Two examples, both computed by :mod:`depthcast.metrics.depth`:
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from depthcast.config import BackgroundConfig, DepthEvalConfig
+from depthcast.io import atomic_write_json
 from depthcast.metrics.depth import METRICS, EvalProtocol, compute_depth_errors, docstring_field, evaluate_image
 
 OUT = Path("results/background/metrics/depth_metrics.json")
@@ -79,8 +79,5 @@ def run(eval_cfg: DepthEvalConfig, cfg: BackgroundConfig, out: Path = OUT) -> di
             "median_scaled": scaled["all"], "unscaled": unscaled["all"],
         },
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(out)
+    atomic_write_json(out, result)
     return result

@@ -19,7 +19,13 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import torch
 
+from depthcast.errors import UserError
+
 Tensor = torch.Tensor
+
+
+class EvaluationError(UserError, ValueError):
+    """Inputs that cannot be scored under the protocol (no valid GT point, a bad prediction)."""
 
 # Crops as fractions of (H, W): rows [top, bottom), cols [left, right).
 # Garg et al. 2016 (the one the community uses with the Eigen split) and Eigen et al. 2014.
@@ -33,7 +39,7 @@ def abs_rel(gt: Tensor, pred: Tensor) -> Tensor:
     """Absolute relative difference.
 
     Formula: $\\frac{1}{N}\\sum_i \\frac{|d_i - \\hat d_i|}{d_i}$
-    Range: [0, inf), lower is better.
+    Range: $[0, \\infty)$, lower is better.
     """
     return ((gt - pred).abs() / gt).mean()
 
@@ -42,7 +48,7 @@ def sq_rel(gt: Tensor, pred: Tensor) -> Tensor:
     """Squared relative difference (the thesis's table prints the square root by mistake).
 
     Formula: $\\frac{1}{N}\\sum_i \\frac{(d_i - \\hat d_i)^2}{d_i}$
-    Range: [0, inf), lower is better.
+    Range: $[0, \\infty)$, lower is better.
     """
     return ((gt - pred) ** 2 / gt).mean()
 
@@ -51,7 +57,7 @@ def rmse(gt: Tensor, pred: Tensor) -> Tensor:
     """Root mean squared error, in metres.
 
     Formula: $\\sqrt{\\frac{1}{N}\\sum_i (d_i - \\hat d_i)^2}$
-    Range: [0, inf), lower is better.
+    Range: $[0, \\infty)$, lower is better.
     """
     return ((gt - pred) ** 2).mean().sqrt()
 
@@ -60,7 +66,7 @@ def rmse_log(gt: Tensor, pred: Tensor) -> Tensor:
     """Root mean squared error of natural-log depths.
 
     Formula: $\\sqrt{\\frac{1}{N}\\sum_i (\\log d_i - \\log \\hat d_i)^2}$
-    Range: [0, inf), lower is better.
+    Range: $[0, \\infty)$, lower is better.
     """
     return ((gt.log() - pred.log()) ** 2).mean().sqrt()
 
@@ -71,7 +77,7 @@ def delta_accuracy(gt: Tensor, pred: Tensor, power: int) -> Tensor:
     ``k`` is ``power`` (1, 2, 3 for the three reported thresholds).
 
     Formula: $\\frac{1}{N}\\sum_i \\mathbb{1}\\left[\\max(\\frac{d_i}{\\hat d_i}, \\frac{\\hat d_i}{d_i}) < 1.25^k\\right]$
-    Range: [0, 1], higher is better.
+    Range: $[0, 1]$, higher is better.
     """
     ratio = torch.maximum(gt / pred, pred / gt)
     return (ratio < 1.25**power).to(gt.dtype).mean()
@@ -80,7 +86,7 @@ def delta_accuracy(gt: Tensor, pred: Tensor, power: int) -> Tensor:
 @dataclass(frozen=True)
 class Metric:
     name: str  # column name in every result file
-    label: str  # as printed in the thesis's tables
+    label: str  # as the thesis's tables print it (LaTeX math where needed)
     fn: Callable[[Tensor, Tensor], Tensor]
     lower_is_better: bool
     doc_source: Callable  # whose docstring carries the formula
@@ -96,9 +102,9 @@ METRICS: tuple[Metric, ...] = (
     Metric("sq_rel", "Sq Rel", sq_rel, True, sq_rel),
     Metric("rmse", "RMSE", rmse, True, rmse),
     Metric("rmse_log", "RMSE log", rmse_log, True, rmse_log),
-    Metric("a1", "δ<1.25", _delta(1), False, delta_accuracy),
-    Metric("a2", "δ<1.25²", _delta(2), False, delta_accuracy),
-    Metric("a3", "δ<1.25³", _delta(3), False, delta_accuracy),
+    Metric("a1", "$\\delta<1.25$", _delta(1), False, delta_accuracy),
+    Metric("a2", "$\\delta<1.25^2$", _delta(2), False, delta_accuracy),
+    Metric("a3", "$\\delta<1.25^3$", _delta(3), False, delta_accuracy),
 )
 METRIC_NAMES = tuple(m.name for m in METRICS)
 
@@ -117,7 +123,7 @@ def compute_depth_errors(gt: Tensor, pred: Tensor) -> dict[str, float]:
     if gt.shape != pred.shape or gt.ndim != 1:
         raise ValueError(f"gt and pred must be 1-D of equal length, got {tuple(gt.shape)} and {tuple(pred.shape)}")
     if gt.numel() == 0:
-        raise ValueError("no valid ground-truth points to evaluate")
+        raise EvaluationError("no valid ground-truth points to evaluate")
     gt = gt.double()
     pred = pred.double()
     return {m.name: float(m.fn(gt, pred)) for m in METRICS}
@@ -155,6 +161,12 @@ def _crop_mask(height: int, width: int, crop: str, device: str | None) -> Tensor
     return mask
 
 
+def median(x: Tensor) -> Tensor:
+    """Median with the mean of the two middle values for even counts, as ``np.median`` (the
+    KITTI evaluation code's convention); ``torch.median`` would return the lower one."""
+    return torch.quantile(x, 0.5)
+
+
 def _as_tensor(x) -> Tensor:
     return x if isinstance(x, Tensor) else torch.from_numpy(np.asarray(x))
 
@@ -183,10 +195,15 @@ def evaluate_image(
     # Only the valid points are touched from here on (about 5 % of a KITTI image).
     gt_v, pred_v = gt[valid].double(), pred[valid].double()
     if gt_v.numel() == 0:
-        raise ValueError("no valid ground-truth points in this image under the evaluation protocol")
+        raise EvaluationError("no valid ground-truth points in this image under the evaluation protocol")
+    if not torch.isfinite(pred_v).all():
+        raise EvaluationError("the prediction has NaN or infinite depths at valid ground-truth points")
     scale = 1.0
     if protocol.median_scaling:
-        scale = float(gt_v.median() / pred_v.median())
+        pred_median = median(pred_v)
+        if pred_median <= 0:
+            raise EvaluationError(f"median predicted depth is {float(pred_median):.3g}: cannot median-scale")
+        scale = float(median(gt_v) / pred_median)
     pred_v = (pred_v * scale).clamp(protocol.min_depth, protocol.max_depth)
     out = {"all": compute_depth_errors(gt_v, pred_v)}
     for name, mask in (subsets or {}).items():

@@ -7,15 +7,17 @@ temporary folder, then moved), and carry no timestamps, so reruns give the same 
 from __future__ import annotations
 
 import os
-import tempfile
+import shutil
 from pathlib import Path
+
+from depthcast.errors import UserError
 
 KERNEL = "depthcast"  # registered inside the venv by `python -m depthcast kernel` (make venv)
 NOTEBOOKS = Path("notebooks")
 RESULTS = Path("results")
 
 
-class NotebookError(RuntimeError):
+class NotebookError(UserError, RuntimeError):
     """A notebook that could not be executed; the message is one line."""
 
 
@@ -31,6 +33,12 @@ def _strip_volatile(nb) -> None:
 
 
 def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOOKS, results: Path = RESULTS) -> list[Path]:
+    """Run ``notebooks/<name>.py``; publish its notebook, HTML, tables and figures in ``results/<name>/``.
+
+    The notebook writes its tables and figures under its ``out_root`` parameter, which points at
+    a staging folder (fixed name, so the executed notebook is the same on every run); everything
+    is moved into ``results/<name>/`` only when every cell succeeded.
+    """
     import jupytext
     import nbformat
     import papermill
@@ -40,16 +48,15 @@ def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOO
     src = notebooks / f"{name}.py"
     if not src.is_file():
         raise NotebookError(f"{src}: notebook source not found")
-    out_dir = results / name
-    out_dir.mkdir(parents=True, exist_ok=True)
-    targets = [out_dir / f"{name}.ipynb", out_dir / f"{name}.html"]
-    with tempfile.TemporaryDirectory(dir=out_dir, prefix=".run-") as tmp:
-        tmp = Path(tmp)
-        jupytext.write(jupytext.read(src), tmp / "source.ipynb")
-        executed = tmp / targets[0].name
+    staging = results / f".staging-{name}"
+    shutil.rmtree(staging, ignore_errors=True)  # left by a killed run
+    (staging / name).mkdir(parents=True)
+    try:
+        jupytext.write(jupytext.read(src), staging / "source.ipynb")
+        executed = staging / name / f"{name}.ipynb"
         try:
             papermill.execute_notebook(
-                str(tmp / "source.ipynb"), str(executed), parameters=parameters or {},
+                str(staging / "source.ipynb"), str(executed), parameters={**(parameters or {}), "out_root": str(staging)},
                 kernel_name=KERNEL, language="python", cwd=os.getcwd(), progress_bar=True,
             )
         except NoSuchKernel:
@@ -57,15 +64,30 @@ def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOO
                 f"Jupyter kernel '{KERNEL}' not found: run `make venv` or `python -m depthcast kernel`"
             ) from None
         except papermill.PapermillExecutionError as err:
-            raise NotebookError(f"{src}: cell {err.exec_count} raised {err.ename}: {err.evalue}") from None
+            evalue = (str(err.evalue).strip().splitlines() or [""])[0]
+            raise NotebookError(f"{src}: cell {err.exec_count} raised {err.ename}: {evalue}") from None
         nb = nbformat.read(executed, as_version=4)
         _strip_volatile(nb)
         nbformat.write(nb, executed)
         html, _ = HTMLExporter().from_notebook_node(nb)
-        (tmp / targets[1].name).write_text(html, encoding="utf-8")
-        for target in targets:
-            (tmp / target.name).replace(target)
-    return targets
+        (staging / name / f"{name}.html").write_text(html, encoding="utf-8")
+        return _publish(staging / name, results / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _publish(staged: Path, out_dir: Path) -> list[Path]:
+    """Move each staged file or folder over its counterpart in ``out_dir`` (folders replaced whole,
+    so a figure the notebook no longer draws does not linger)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    published = []
+    for entry in sorted(staged.iterdir()):
+        target = out_dir / entry.name
+        if target.is_dir():
+            shutil.rmtree(target)
+        entry.replace(target)
+        published.append(target)
+    return published
 
 
 def register_kernel() -> str:

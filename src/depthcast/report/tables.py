@@ -64,6 +64,6 @@ def write_table(df: pd.DataFrame, chapter: str, label: str, caption: str = "",
     paths["md"].write_text((f"**{label}** — {caption}\n\n" if caption else "") + md + "\n")
     tex_cells = shown.apply(lambda col: col.map(lambda v: latex_text(v) if isinstance(v, str) else v))
     tex_cells.columns = [latex_text(str(c)) for c in shown.columns]
-    tex = tex_cells.to_latex(index=False, escape=False, caption=caption or None, label=label)
+    tex = tex_cells.to_latex(index=False, escape=False, caption=latex_text(caption) or None, label=label)
     paths["tex"].write_text(tex)
     return paths

@@ -4,8 +4,6 @@ dvclive curves, tqdm progress. Model families own their forward pass and loss; s
 from .checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
-    atomic_write,
-    atomic_write_json,
     capture_rng,
     load_checkpoint,
     restore_rng,
@@ -24,8 +22,6 @@ __all__ = [
     "DistInfo",
     "NonFiniteLossError",
     "all_reduce_mean",
-    "atomic_write",
-    "atomic_write_json",
     "capture_rng",
     "choose_device",
     "fit",

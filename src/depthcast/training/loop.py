@@ -35,6 +35,8 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from depthcast.config import ConfigError, TrainConfig
+from depthcast.errors import UserError
+from depthcast.io import atomic_write, atomic_write_json, remove_stale_temporaries
 
 from . import checkpoint as ck
 from . import distributed as dd
@@ -48,7 +50,7 @@ WEIGHTS_NAME = "model.safetensors"
 METRICS_NAME = "train_metrics.json"
 
 
-class NonFiniteLossError(FloatingPointError):
+class NonFiniteLossError(UserError, FloatingPointError):
     """The loss became NaN or infinite; raised on every rank before the bad step is applied."""
 
     def __init__(self, step: int, loss: float, last_checkpoint: str):
@@ -219,7 +221,7 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
 
     if info.is_main and step < cfg.max_steps:
         run_dir.mkdir(parents=True, exist_ok=True)
-        ck.remove_stale_temporaries(run_dir)
+        remove_stale_temporaries(run_dir)
         for name in (METRICS_NAME, WEIGHTS_NAME):  # nothing may look finished while training runs
             (run_dir / name).unlink(missing_ok=True)
 
@@ -283,8 +285,8 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
         if info.is_main:
             from safetensors.torch import save as st_save
 
-            ck.atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata={"step": str(step)})))
-            ck.atomic_write_json(run_dir / METRICS_NAME, metrics)
+            atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata={"step": str(step)})))
+            atomic_write_json(run_dir / METRICS_NAME, metrics, sort_keys=True)
     finally:
         curves.close()
     dd.barrier()  # when fit returns on any rank, rank 0's files are complete
