@@ -71,6 +71,8 @@ def test_latex_escapes_text_but_not_formulas():
     assert latex_text("50% of a_b, 1.25^k") == r"50\% of a\_b, 1.25\textasciicircum{}k"
     assert latex_text(r"$\frac{|d|}{d_i}$ & more") == r"$\frac{|d|}{d_i}$ \& more"
     assert latex_text("costs $5") == r"costs \$5"
+    assert latex_text("A → B ± 1") == r"A $\rightarrow$ B $\pm$ 1"
+    assert latex_text("$5 → 6") == r"\$5 $\rightarrow$ 6"
 
 
 def test_markdown_cells_keep_their_pipes(tmp_path):

@@ -76,7 +76,7 @@ def delta_accuracy(gt: Tensor, pred: Tensor, power: int) -> Tensor:
 
     ``k`` is ``power`` (1, 2, 3 for the three reported thresholds).
 
-    Formula: $\\frac{1}{N}\\sum_i \\mathbb{1}\\left[\\max(\\frac{d_i}{\\hat d_i}, \\frac{\\hat d_i}{d_i}) < 1.25^k\\right]$
+    Formula: $\\frac{1}{N}\\sum_i \\mathbb{I}\\left[\\max(\\frac{d_i}{\\hat d_i}, \\frac{\\hat d_i}{d_i}) < 1.25^k\\right]$
     Range: $[0, 1]$, higher is better.
     """
     ratio = torch.maximum(gt / pred, pred / gt)

@@ -39,13 +39,22 @@ _LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "#": r"\#",
                   "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
 
 
+# Unicode the tables' prose uses, spelled so that plain pdflatex compiles the .tex too.
+_LATEX_UNICODE = {"→": r"$\rightarrow$", "±": r"$\pm$", "−": "-", "–": "--", "—": "---", "…": r"\ldots{}",
+                  "δ": r"$\delta$", "×": r"$\times$", "≤": r"$\leq$", "≥": r"$\geq$", "²": r"$^2$", "³": r"$^3$"}
+
+
+def _latex_plain(text: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch) or _LATEX_UNICODE.get(ch, ch) for ch in text)
+
+
 def latex_text(text: str) -> str:
     """Escape LaTeX's special characters outside ``$...$``; formulas inside pass through."""
     parts = text.split("$")
     if len(parts) % 2 == 0:  # unbalanced dollars: all of it is text
-        return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text).replace("$", r"\$")
+        return r"\$".join(_latex_plain(p) for p in parts)
     for i in range(0, len(parts), 2):
-        parts[i] = "".join(_LATEX_SPECIAL.get(ch, ch) for ch in parts[i])
+        parts[i] = _latex_plain(parts[i])
     return "$".join(parts)
 
 
