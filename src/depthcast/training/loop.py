@@ -173,51 +173,16 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
     optimizer = (optimizer_factory or _default_optimizer(cfg))(model)
     scheduler = scheduler_factory(optimizer) if scheduler_factory else None
 
-    # ---- resume: rank 0 reads the checkpoint and hands it to the others (no shared disk needed)
     ckpt_path = run_dir / ck.CHECKPOINT_NAME
-    state = ck.load_checkpoint(ckpt_path) if info.is_main and ckpt_path.exists() else None
-    state = dd.broadcast_object(state)
-    step = epoch = batch_in_epoch = 0
-    last_loss = float("nan")
-    if state is not None:
-        if state["step"] > cfg.max_steps:
-            raise ConfigError(f"max_steps: {cfg.max_steps} is below the step of {ckpt_path} "
-                              f"({state['step']}); use a fresh run directory")
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        if scheduler is not None and state.get("scheduler") is not None:
-            scheduler.load_state_dict(state["scheduler"])
-        step, epoch, batch_in_epoch = state["step"], state["epoch"], state["batch_in_epoch"]
-        last_loss = float(state.get("loss", float("nan")))
-        if len(state["rng"]) == info.world_size:
-            ck.restore_rng(state["rng"][info.rank])
-        else:  # a different process count cannot replay the same RNG streams; stay seeded at least
-            ck.seed_everything(_derived_seed(seed, info.rank, step))
-            if info.is_main:
-                print(f"warning: {ckpt_path} was written by {len(state['rng'])} processes, now "
-                      f"{info.world_size}; the resumed run will not match an uninterrupted one",
-                      file=sys.stderr)
-        if info.is_main:
-            print(f"resuming from {ckpt_path} at step {step}", file=sys.stderr, flush=True)
+    step, epoch, batch_in_epoch, last_loss = _resume(info, ckpt_path, model, optimizer, scheduler, cfg, seed)
     start_step, last_ckpt_step = step, step
-    del state
 
     net: nn.Module = model
     if info.distributed:
         net = DistributedDataParallel(model, device_ids=[info.device.index] if info.device.type == "cuda" else None)
     model.train()
-
-    sampler = _ResumableSampler(dataset, num_replicas=info.world_size, rank=info.rank, shuffle=True,
-                                seed=seed, drop_last=True)
-    sampler.keyed = cfg.num_workers > 0
-    generator = torch.Generator()
-    loader = DataLoader(_SeededSamples(dataset) if sampler.keyed else dataset, batch_size=local_batch,
-                        sampler=sampler, drop_last=True, num_workers=cfg.num_workers, collate_fn=collate_fn,
-                        worker_init_fn=_seed_worker, generator=generator, pin_memory=info.device.type == "cuda")
+    loader, sampler, generator = _make_loader(dataset, info, cfg, seed, local_batch, collate_fn)
     batches_per_epoch = len(loader)
-    if batches_per_epoch == 0:
-        raise ConfigError(f"batch_size: global batch {cfg.batch_size} is larger than the dataset "
-                          f"({len(dataset)} samples)")
 
     if info.is_main and step < cfg.max_steps:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -301,3 +266,49 @@ def _mean_logs(logs: Mapping[str, Any], device: torch.device) -> dict[str, float
     vals = torch.stack([torch.as_tensor(logs[k], dtype=torch.float64).detach().reshape(()).cpu() for k in keys])
     vals = dd.all_reduce_mean(vals.to(device))
     return dict(zip(keys, vals.tolist()))
+
+
+def _resume(info: dd.DistInfo, ckpt_path: Path, model: nn.Module, optimizer, scheduler, cfg: TrainConfig,
+            seed: int) -> tuple[int, int, int, float]:
+    """Load ``ckpt_path`` if it exists; return (step, epoch, batch_in_epoch, last loss).
+
+    Rank 0 reads the checkpoint and hands it to the others, so no shared disk is needed.
+    """
+    state = ck.load_checkpoint(ckpt_path) if info.is_main and ckpt_path.exists() else None
+    state = dd.broadcast_object(state)
+    if state is None:
+        return 0, 0, 0, float("nan")
+    if state["step"] > cfg.max_steps:
+        raise ConfigError(f"max_steps: {cfg.max_steps} is below the step of {ckpt_path} "
+                          f"({state['step']}); use a fresh run directory")
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    if scheduler is not None and state.get("scheduler") is not None:
+        scheduler.load_state_dict(state["scheduler"])
+    step = state["step"]
+    if len(state["rng"]) == info.world_size:
+        ck.restore_rng(state["rng"][info.rank])
+    else:  # a different process count cannot replay the same RNG streams; stay seeded at least
+        ck.seed_everything(_derived_seed(seed, info.rank, step))
+        if info.is_main:
+            print(f"warning: {ckpt_path} was written by {len(state['rng'])} processes, now "
+                  f"{info.world_size}; the resumed run will not match an uninterrupted one", file=sys.stderr)
+    if info.is_main:
+        print(f"resuming from {ckpt_path} at step {step}", file=sys.stderr, flush=True)
+    return step, state["epoch"], state["batch_in_epoch"], float(state.get("loss", float("nan")))
+
+
+def _make_loader(dataset: Dataset, info: dd.DistInfo, cfg: TrainConfig, seed: int, local_batch: int,
+                 collate_fn) -> tuple[DataLoader, _ResumableSampler, torch.Generator]:
+    """This rank's loader; the sampler's order depends on (seed, epoch) only."""
+    sampler = _ResumableSampler(dataset, num_replicas=info.world_size, rank=info.rank, shuffle=True,
+                                seed=seed, drop_last=True)
+    sampler.keyed = cfg.num_workers > 0
+    generator = torch.Generator()
+    loader = DataLoader(_SeededSamples(dataset) if sampler.keyed else dataset, batch_size=local_batch,
+                        sampler=sampler, drop_last=True, num_workers=cfg.num_workers, collate_fn=collate_fn,
+                        worker_init_fn=_seed_worker, generator=generator, pin_memory=info.device.type == "cuda")
+    if len(loader) == 0:
+        raise ConfigError(f"batch_size: global batch {cfg.batch_size} is larger than the dataset "
+                          f"({len(dataset)} samples)")
+    return loader, sampler, generator
