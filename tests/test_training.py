@@ -238,3 +238,18 @@ def test_torchrun_two_processes_match_one(tmp_path):
     for k in w1:
         torch.testing.assert_close(w2[k], w1[k], atol=1e-5, rtol=0)
     assert res_two["final_loss"] == pytest.approx(res_one["final_loss"], abs=1e-5)
+
+
+@pytest.mark.timeout(120)
+def test_curves_are_read_by_dvc_plots(tmp_path):
+    """The loss curve a run logs is what `dvc plots` shows, at the loop's global steps."""
+    toy.main(["--run-dir", "runs/toy", "--max-steps", "6", "--log-every", "2"])
+    (tmp_path / "dvc.yaml").write_text("plots:\n  - runs/toy/dvclive/plots/metrics/train/loss.tsv:\n"
+                                       "      x: step\n      y: loss\n")
+    dvc = [sys.executable, "-m", "dvc"]
+    subprocess.run([*dvc, "init", "--no-scm", "-q"], check=True, timeout=60)
+    shown = subprocess.run([*dvc, "plots", "show", "--json"], check=True, capture_output=True, text=True, timeout=60)
+    (plot,) = json.loads(shown.stdout)["data"].values()
+    values = plot[0]["content"]["data"]["values"]
+    assert [int(v["step"]) for v in values] == [2, 4, 6]
+    assert all(float(v["loss"]) > 0 for v in values)
