@@ -21,6 +21,7 @@ params_path = "params.yaml"
 out_root = "results"  # where tables and figures go (the runner stages them, then publishes)
 
 # %%
+import dataclasses
 import json
 from pathlib import Path
 
@@ -58,6 +59,7 @@ display(pd.Series(res["protocol"], name="value").to_frame())
 
 # %%
 sparse = res["sparse_example"]
+labels = {d["metric"]: d["label"] for d in res["definitions"]}
 measured = pd.DataFrame([
     {
         "Metric": d["label"], "Formula": d["formula"], "Range": d["range"], "Description": d["description"],
@@ -73,24 +75,21 @@ display(Markdown(paths["md"].read_text()))
 
 # %% [markdown]
 # ## Worked example 1: four points, by hand
-# Per-point terms; the metric values in the table above are their means (square roots for the
-# RMSEs), as `tests/test_metrics_depth.py` checks against hand-computed values.
+# Each metric on each point alone, computed by the same functions: the Abs Rel, Sq Rel and δ
+# columns average to the values in the table above; RMSE and RMSE log are the root mean square
+# of their columns. `tests/test_metrics_depth.py` checks these values against hand computation.
 
 # %%
-gt = np.array(res["hand_example"]["gt"])
-pred = np.array(res["hand_example"]["pred"])
-ratio = np.maximum(gt / pred, pred / gt)
-terms = pd.DataFrame({
-    "d (GT)": gt, "d̂ (pred)": pred, "|d−d̂|/d": np.abs(gt - pred) / gt, "(d−d̂)²/d": (gt - pred) ** 2 / gt,
-    "(d−d̂)²": (gt - pred) ** 2, "(log d − log d̂)²": (np.log(gt) - np.log(pred)) ** 2,
-    "max(d/d̂, d̂/d)": ratio,
-})
+hand = res["hand_example"]
+terms = pd.DataFrame(hand["per_point"]).rename(columns=labels)
+terms.insert(0, "d̂ (pred)", hand["pred"])
+terms.insert(0, "d (GT)", hand["gt"])
 display(terms)
 
 # %% [markdown]
 # ## Worked example 2: a sparse KITTI-sized map
 # A ground plane seen from 1.65 m with façades behind, sampled by a LiDAR-like 5 % mask; the
-# prediction is right up to 12 % log-normal noise and a global scale of 1/3.2, as a monocular
+# prediction is right up to 12 % log-normal noise (on 16×16 cells) and a global scale of 1/3.2, as a monocular
 # network's would be. Median scaling recovers the scale; without it, every metric is dominated
 # by the scale error.
 
@@ -108,7 +107,7 @@ for ax in axes[:2]:
 
 # How the protocol reacts to a wrong global scale k of the prediction
 protocol = EvalProtocol.from_config(params.eval)
-no_median = EvalProtocol(protocol.min_depth, protocol.max_depth, protocol.crop, median_scaling=False)
+no_median = dataclasses.replace(protocol, median_scaling=False)
 k = np.geomspace(0.25, 4, 17)
 true_scaled = pred_map * sparse["true_scale"]
 with_ms = [evaluate_image(gt_map, true_scaled * s, protocol)["all"]["abs_rel"] for s in k]

@@ -92,11 +92,15 @@ def test_missing_and_malformed_files_are_one_line_errors(tmp_path):
         load_params(broken)
 
 
-def test_yaml_exponent_floats_and_duplicate_keys(tmp_path):
-    # `dvc exp run -S train.lr=1e-5` writes "1e-05", which plain PyYAML would read as a string
+def test_params_are_read_as_yaml_1_2_like_dvc(tmp_path):
+    # `dvc exp run -S train.lr=1e-5` writes "1e-05", which YAML 1.1 would read as a string
     path = tmp_path / "params.yaml"
     path.write_text(dump_params(preset("cpu")).replace("lr: 0.0001", "lr: 1e-05"))
     assert load_params(path).train.lr == 1e-5
+    # ... and YAML 1.1 would read `yes` as true where DVC (YAML 1.2) sees the string "yes"
+    path.write_text(dump_params(preset("cpu")).replace("deterministic: true", "deterministic: yes"))
+    with pytest.raises(ConfigError, match="train.deterministic: Input should be a valid boolean"):
+        load_params(path)
     path.write_text(dump_params(preset("cpu")) + "seed: 3\n")
-    with pytest.raises(ConfigError, match="duplicate key 'seed'"):
+    with pytest.raises(ConfigError, match='duplicate key "seed"'):
         load_params(path)

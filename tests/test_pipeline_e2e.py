@@ -66,6 +66,8 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert list((repo / "src/depthcast/report").glob("__pycache__/*.pyc")), "byte-code was not written"
     assert "up to date" in _run([*dvc, "status"], repo, env)
     assert (repo / "results/background/tables/tab_depth_metrics.md").read_text().count("thesis (reported)") == 7
+    for nb in ("background/background.ipynb", "claims/claims.ipynb"):  # figures show in the notebooks
+        assert '"image/png"' in (repo / "results" / nb).read_text(), nb
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

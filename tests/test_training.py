@@ -253,3 +253,12 @@ def test_curves_are_read_by_dvc_plots(tmp_path):
     values = plot[0]["content"]["data"]["values"]
     assert [int(v["step"]) for v in values] == [2, 4, 6]
     assert all(float(v["loss"]) > 0 for v in values)
+
+
+def test_resume_refuses_another_seed_or_batch_size(tmp_path):
+    run = str(tmp_path / "run")
+    toy.main(["--run-dir", run, "--max-steps", "4", "--checkpoint-every", "2"])
+    with pytest.raises(ConfigError, match=r"^seed: 1 differs from 0 in .*checkpoint.pt"):
+        toy.main(["--run-dir", run, "--max-steps", "8", "--seed", "1"])
+    with pytest.raises(ConfigError, match=r"^batch_size: 4 differs from 8"):
+        toy.main(["--run-dir", run, "--max-steps", "8", "--batch-size", "4"])

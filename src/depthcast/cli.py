@@ -39,8 +39,11 @@ def _background(args) -> int:
 def _notebook(args) -> int:
     from depthcast.report import notebooks
 
-    load_params(args.params)  # fail on bad params before starting a kernel
-    for path in notebooks.execute(args.name, parameters={"params_path": str(args.params)}):
+    parameters = {}
+    if "params_path" in notebooks.declared_parameters(args.name):  # a notebook that reads params.yaml
+        load_params(args.params)  # fails on bad params before a kernel starts
+        parameters["params_path"] = str(args.params)
+    for path in notebooks.execute(args.name, parameters=parameters):
         print(f"wrote {path}")
     return 0
 

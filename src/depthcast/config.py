@@ -8,12 +8,13 @@ the key, before a stage does any work.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from ruamel.yaml import YAML, YAMLError
 
 from depthcast.errors import UserError
 
@@ -174,41 +175,19 @@ def validate(raw: Any) -> Params:
         raise ConfigError(_one_line(err)) from None
 
 
-class _ParamsLoader(yaml.SafeLoader):
-    """YAML 1.1 safe loading, plus YAML 1.2 floats and no duplicate keys.
-
-    PyYAML reads ``1e-05`` (what ``dvc exp run -S train.lr=1e-5`` writes) as a string, and lets a
-    repeated key silently replace the first one.
-    """
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            if key in seen:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r} (line {key_node.start_mark.line + 1})", key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
-
-
-_ParamsLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),  # 1e-5, 2E+3, 1.5e-4
-    list("-+0123456789"),
-)
-
-
 def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
     """Read and validate ``params.yaml``."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: not found; write one with `python -m depthcast params --preset cpu`")
     try:
-        raw = yaml.load(path.read_text(), Loader=_ParamsLoader)
-    except yaml.YAMLError as err:
+        # YAML 1.2, as DVC reads it: `1e-05` is a float, `yes` a string; repeated keys are errors
+        raw = YAML(typ="safe", pure=True).load(path.read_text())
+    except YAMLError as err:
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise ConfigError(f"{path}: not valid YAML ({problem})") from None
+        mark = getattr(err, "problem_mark", None)
+        where = f", line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML ({problem.strip()}{where})") from None
     try:
         return validate(raw)
     except ConfigError as err:

@@ -10,6 +10,7 @@ Two examples, both computed by :mod:`depthcast.metrics.depth`:
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,10 @@ def sparse_example(cfg: BackgroundConfig) -> tuple[np.ndarray, np.ndarray]:
     # 64-beam-like sparsity: returns only in the lower part of the image, random per pixel
     lidar = (rng.random((h, w)) < cfg.lidar_density) & (v > 0.3 * h)
     gt = np.where(lidar, dense, 0.0)
-    pred = dense * np.exp(rng.normal(0.0, 0.12, size=(h, w))) * MONOCULAR_SCALE
+    # a network's errors are spatially smooth: log-normal noise on 16×16-pixel cells
+    cells = rng.normal(0.0, 0.12, size=(-(-h // 16), -(-w // 16)))
+    noise = np.repeat(np.repeat(cells, 16, axis=0), 16, axis=1)[:h, :w]
+    pred = dense * np.exp(noise) * MONOCULAR_SCALE
     return gt.astype(np.float32), pred.astype(np.float32)
 
 
@@ -63,15 +67,19 @@ def definitions() -> list[dict[str, str]]:
 
 
 def run(eval_cfg: DepthEvalConfig, cfg: BackgroundConfig, out: Path = OUT) -> dict:
-    hand = compute_depth_errors(torch.tensor(HAND_GT), torch.tensor(HAND_PRED))
+    gt_t, pred_t = torch.tensor(HAND_GT), torch.tensor(HAND_PRED)
+    hand = compute_depth_errors(gt_t, pred_t)
+    # each metric on each point alone: AbsRel, SqRel and the δ's average to the values above;
+    # the RMSEs are the root mean square of their column
+    per_point = [compute_depth_errors(gt_t[i : i + 1], pred_t[i : i + 1]) for i in range(len(HAND_GT))]
     gt, pred = sparse_example(cfg)
     protocol = EvalProtocol.from_config(eval_cfg)
     scaled = evaluate_image(gt, pred, protocol)
-    unscaled = evaluate_image(gt, pred, EvalProtocol(protocol.min_depth, protocol.max_depth, protocol.crop, False))
+    unscaled = evaluate_image(gt, pred, dataclasses.replace(protocol, median_scaling=False))
     result = {
         "definitions": definitions(),
         "protocol": eval_cfg.model_dump(),
-        "hand_example": {"gt": HAND_GT, "pred": HAND_PRED, "metrics": hand},
+        "hand_example": {"gt": HAND_GT, "pred": HAND_PRED, "metrics": hand, "per_point": per_point},
         "sparse_example": {
             "height": cfg.example_height, "width": cfg.example_width, "lidar_density": cfg.lidar_density,
             "seed": cfg.seed, "true_scale": 1 / MONOCULAR_SCALE,

@@ -4,12 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt  # no backend forced: inline in notebooks, Agg when headless
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from depthcast.report.tables import RESULTS, label_to_name  # noqa: E402
+from depthcast.report.tables import RESULTS, label_to_name
 
 STYLE = {
     "figure.dpi": 100,

@@ -11,10 +11,10 @@ import shutil
 from pathlib import Path
 
 from depthcast.errors import UserError
+from depthcast.report.tables import RESULTS
 
 KERNEL = "depthcast"  # registered inside the venv by `python -m depthcast kernel` (make venv)
 NOTEBOOKS = Path("notebooks")
-RESULTS = Path("results")
 
 
 class NotebookError(UserError, RuntimeError):
@@ -32,6 +32,23 @@ def _strip_volatile(nb) -> None:
         cell.metadata.pop("execution", None)
 
 
+def declared_parameters(name: str, notebooks: Path = NOTEBOOKS) -> set[str]:
+    """Names assigned in the ``parameters`` cell of ``notebooks/<name>.py``."""
+    import ast
+
+    import jupytext
+
+    src = notebooks / f"{name}.py"
+    if not src.is_file():
+        raise NotebookError(f"{src}: notebook source not found")
+    for cell in jupytext.read(src).cells:
+        if "parameters" in cell.metadata.get("tags", []):
+            tree = ast.parse(cell.source)
+            return {t.id for node in tree.body if isinstance(node, ast.Assign)
+                    for t in node.targets if isinstance(t, ast.Name)}
+    raise NotebookError(f"{src}: no cell tagged 'parameters'")
+
+
 def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOOKS, results: Path = RESULTS) -> list[Path]:
     """Run ``notebooks/<name>.py``; publish its notebook, HTML, tables and figures in ``results/<name>/``.
 
@@ -46,8 +63,12 @@ def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOO
     from nbconvert import HTMLExporter
 
     src = notebooks / f"{name}.py"
-    if not src.is_file():
-        raise NotebookError(f"{src}: notebook source not found")
+    declared = declared_parameters(name, notebooks)
+    if "out_root" not in declared:
+        raise NotebookError(f"{src}: the parameters cell must define out_root (where tables and figures go)")
+    unknown = set(parameters or {}) - declared
+    if unknown:
+        raise NotebookError(f"{src}: no parameter named {', '.join(sorted(unknown))} in its parameters cell")
     staging = results / f".staging-{name}"
     shutil.rmtree(staging, ignore_errors=True)  # left by a killed run
     (staging / name).mkdir(parents=True)

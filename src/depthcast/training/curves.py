@@ -8,11 +8,13 @@ and a training run must not touch git.
 from __future__ import annotations
 
 import csv
-import os
+import io
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
+
+from depthcast.io import atomic_write_text
 
 
 def _trim_tsv(path: Path, last_step: int) -> None:
@@ -25,10 +27,9 @@ def _trim_tsv(path: Path, last_step: int) -> None:
     keep = [rows[0]] + [r for r in rows[1:] if len(r) > col and int(r[col]) <= last_step]
     if len(keep) == len(rows):
         return
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "w", newline="") as f:
-        csv.writer(f, delimiter="\t", lineterminator="\n").writerows(keep)
-    os.replace(tmp, path)
+    out = io.StringIO()
+    csv.writer(out, delimiter="\t", lineterminator="\n").writerows(keep)
+    atomic_write_text(path, out.getvalue())
 
 
 def _local_live_class():

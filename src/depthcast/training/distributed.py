@@ -34,7 +34,7 @@ class DistInfo:
 
     @property
     def distributed(self) -> bool:
-        return dist.is_available() and dist.is_initialized()
+        return _initialized()
 
 
 def launched_by_torchrun() -> bool:

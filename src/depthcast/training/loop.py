@@ -96,9 +96,7 @@ class _SeededSamples(Dataset):
 
     def __getitem__(self, key: tuple[int, int]):
         sample_seed, index = key
-        torch.manual_seed(sample_seed)
-        np.random.seed(sample_seed % 2**32)
-        random.seed(sample_seed)
+        ck.seed_everything(sample_seed)
         return self.dataset[index]
 
 
@@ -281,6 +279,12 @@ def _resume(info: dd.DistInfo, ckpt_path: Path, model: nn.Module, optimizer, sch
     if state["step"] > cfg.max_steps:
         raise ConfigError(f"max_steps: {cfg.max_steps} is below the step of {ckpt_path} "
                           f"({state['step']}); use a fresh run directory")
+    # The sample order and the position within an epoch only replay under the same seed and batch.
+    for key, now, then in (("seed", seed, state.get("seed")),
+                           ("batch_size", cfg.batch_size, state.get("global_batch_size"))):
+        if then is not None and now != then:
+            raise ConfigError(f"{key}: {now} differs from {then} in {ckpt_path}; resume with the same "
+                              f"value or use a fresh run directory")
     model.load_state_dict(state["model"])
     optimizer.load_state_dict(state["optimizer"])
     if scheduler is not None and state.get("scheduler") is not None:
