@@ -93,13 +93,16 @@ def test_prediction_is_clamped_to_the_valid_range():
     assert got["all"]["abs_rel"] == pytest.approx((40 - 1e-3) / 40)
 
 
-def test_garg_crop_on_kitti_resolution():
-    mask = crop_mask(375, 1242, "garg")
+def _extent(mask):
+    """(first row, end row, first col, end col) of a rectangular mask."""
     rows = mask.any(dim=1).nonzero().squeeze(1)
     cols = mask.any(dim=0).nonzero().squeeze(1)
+    return rows.min().item(), rows.max().item() + 1, cols.min().item(), cols.max().item() + 1
+
+
+def test_garg_crop_on_kitti_resolution():
     # int(0.40810811*375)=153, int(0.99189189*375)=371, int(0.03594771*1242)=44, int(0.96405229*1242)=1197
-    assert (rows.min().item(), rows.max().item() + 1) == (153, 371)
-    assert (cols.min().item(), cols.max().item() + 1) == (44, 1197)
+    assert _extent(crop_mask(375, 1242, "garg")) == (153, 371, 44, 1197)
     gt = torch.full((375, 1242), 10.0)
     pred = torch.full((375, 1242), 10.0)
     pred[:153] = 1.0  # wrong only above the crop: must not count
@@ -127,12 +130,8 @@ def test_median_of_an_even_count_is_the_mean_of_the_middle_values():
 
 
 def test_eigen_crop_on_kitti_resolution():
-    mask = crop_mask(375, 1242, "eigen")
-    rows = mask.any(dim=1).nonzero().squeeze(1)
-    cols = mask.any(dim=0).nonzero().squeeze(1)
     # int(0.3324324*375)=124, int(0.91351351*375)=342, int(0.0359477*1242)=44, int(0.96405229*1242)=1197
-    assert (rows.min().item(), rows.max().item() + 1) == (124, 342)
-    assert (cols.min().item(), cols.max().item() + 1) == (44, 1197)
+    assert _extent(crop_mask(375, 1242, "eigen")) == (124, 342, 44, 1197)
 
 
 def test_no_valid_point_is_a_clear_error():

@@ -42,8 +42,10 @@ def not_measured(files: Sequence[str], why: str = "") -> ClaimResult:
     return ClaimResult("not measured yet", detail=why or "result files do not exist yet", files=tuple(files))
 
 
-def _missing(root: Path, files: Sequence[str]) -> list[str]:
-    return [f for f in files if not (root / f).is_file()]
+def _absent(root: Path, files: Sequence[str]) -> ClaimResult | None:
+    """"not measured yet" when any of ``files`` does not exist yet, else None."""
+    missing = [f for f in files if not (root / f).is_file()]
+    return not_measured(files, f"missing: {', '.join(missing)}") if missing else None
 
 
 def _read(root: Path, rel: str, key: str, subset: str | None) -> pd.DataFrame:
@@ -82,8 +84,8 @@ def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence
                        subset: str | None = "all", extra: str = "") -> ClaimResult:
     """``method`` beats ``baseline`` on the same items, paired bootstrap per metric."""
     files = [baseline, method]
-    if miss := _missing(root, files):
-        return not_measured(files, f"missing: {', '.join(miss)}")
+    if absent := _absent(root, files):
+        return absent
     (a, b), common = _paired_items(root, files, subset)
     if len(common) == 0:
         return _no_common_items(files)
@@ -94,8 +96,8 @@ def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence
 def seed_improvement(root: Path, baseline: str, method: str, metrics: Sequence[str], extra: str = "") -> ClaimResult:
     """``method``'s mean over seeds beats ``baseline``'s (groups resampled independently)."""
     files = [baseline, method]
-    if miss := _missing(root, files):
-        return not_measured(files, f"missing: {', '.join(miss)}")
+    if absent := _absent(root, files):
+        return absent
     a, b = pd.read_csv(root / baseline), pd.read_csv(root / method)
     ivs = {m: unpaired_bootstrap(a[m], b[m], LOWER_IS_BETTER[m]) for m in metrics}
     return _combine(ivs, files, extra)
@@ -105,8 +107,8 @@ def grows_with(root: Path, runs_in_order: Sequence[str], metric: str, subset: st
                extra: str = "") -> ClaimResult:
     """The error grows from each run to the next (e.g. over forecast horizons), paired per item."""
     files = list(runs_in_order)
-    if miss := _missing(root, files):
-        return not_measured(files, f"missing: {', '.join(miss)}")
+    if absent := _absent(root, files):
+        return absent
     frames, common = _paired_items(root, files, subset)
     if len(common) == 0:
         return _no_common_items(files)
@@ -121,8 +123,8 @@ def grows_with(root: Path, runs_in_order: Sequence[str], metric: str, subset: st
 def share_of_items(root: Path, rel: str, column: str, expect_above_half: bool, extra: str = "") -> ClaimResult:
     """The share of items with ``column`` = 1 is above (or below) one half. Effect: share − 0.5,
     signed towards the claim."""
-    if miss := _missing(root, [rel]):
-        return not_measured([rel], f"missing: {', '.join(miss)}")
+    if absent := _absent(root, [rel]):
+        return absent
     x = pd.read_csv(root / rel)[column].to_numpy(dtype=float)
     iv = bootstrap_mean(x - 0.5 if expect_above_half else 0.5 - x)
     return _combine({f"share {column}{'' if expect_above_half else ' (rejected)'} − 0.5": iv}, [rel], extra)
@@ -134,8 +136,8 @@ def equivalent(root: Path, baseline: str, method: str, metric: str, rel_margin: 
     Effect: margin − |mean difference|; the interval is the bootstrap interval of that quantity.
     """
     files = [baseline, method]
-    if miss := _missing(root, files):
-        return not_measured(files, f"missing: {', '.join(miss)}")
+    if absent := _absent(root, files):
+        return absent
     (a, b), common = _paired_items(root, files, None)
     if len(common) == 0:
         return _no_common_items(files)
@@ -150,8 +152,8 @@ def equivalent(root: Path, baseline: str, method: str, metric: str, rel_margin: 
 
 def subset_gap(root: Path, rel: str, metric: str, worse: str, better: str, extra: str = "") -> ClaimResult:
     """``metric`` is worse on subset ``worse`` than on ``better`` of the same images (paired)."""
-    if miss := _missing(root, [rel]):
-        return not_measured([rel], f"missing: {', '.join(miss)}")
+    if absent := _absent(root, [rel]):
+        return absent
     w, b = _read(root, rel, "item", worse), _read(root, rel, "item", better)
     common = w.index.intersection(b.index)
     if len(common) == 0:
