@@ -1,6 +1,7 @@
 """End to end: the tracked tree, the smoke preset, `dvc repro` from nothing, every output there."""
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -71,6 +72,11 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
         assert '"source": "synthetic"' in manifest, name
     for nb in ("background/background.ipynb", "claims/claims.ipynb", "data/data.ipynb"):  # figures show inline
         assert '"image/png"' in (repo / "results" / nb).read_text(), nb
+    # the depth evaluation's metrics file (every model's has these keys; train_mean is the first)
+    metrics = json.loads((repo / "results/ch4/metrics/train_mean.json").read_text())
+    assert set(metrics) == {"all", "static", "dynamic", "per_category_mean", "ranges", "static_share", "_meta"}
+    assert metrics["static"] is not None and 0 < metrics["static_share"] < 1  # the synthetic drives have synth_gt
+    assert sum(r["share"] for r in metrics["ranges"].values()) == pytest.approx(1.0)
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

@@ -85,8 +85,10 @@ def test_rendering_is_deterministic_from_the_seed():
     assert not np.array_equal(frame(5), frame(6))
 
 
-def _warp_previous_into(world: W.World, f: int, size=(96, 320), shift_px: float = 0.0):
+def warp_previous_into(world: W.World, f: int, size=(96, 320), shift_px: float = 0.0, images: bool = False):
     """Warp frame f-1 into f with GT depth, ego pose and object poses; return errors and masks.
+
+    With ``images``, also the target, the instance-aware and the rigid reconstructions (B = 1).
 
     ``shift_px`` moves every sampling location right by that much (a pixel-convention error):
     the negative control.
@@ -125,6 +127,8 @@ def _warp_previous_into(world: W.World, f: int, size=(96, 320), shift_px: float 
     dynamic = torch.as_tensor(vt.dynamic)[None, None] & visible
     err = (warped - tgt).abs().mean(1, keepdim=True)
     err_rigid = (rigid - tgt).abs().mean(1, keepdim=True)
+    if images:
+        return err, err_rigid, visible, dynamic, (tgt, warped, rigid)
     return err, err_rigid, visible, dynamic
 
 
@@ -136,7 +140,7 @@ PHOTOMETRIC_BAR = 0.01
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_gt_warp_reconstructs_the_next_frame(seed):
     world = W.generate_street(seed, 22)
-    err, err_rigid, visible, dynamic = _warp_previous_into(world, 21)
+    err, err_rigid, visible, dynamic = warp_previous_into(world, 21)
     assert visible.float().mean() > 0.6
     assert err[visible].mean() < PHOTOMETRIC_BAR
     if dynamic.sum() > 50:  # object poses matter: the rigid warp is worse on moving objects
@@ -146,8 +150,8 @@ def test_gt_warp_reconstructs_the_next_frame(seed):
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_warp_half_a_pixel_off_is_clearly_worse(seed):
     world = W.generate_street(seed, 22)
-    exact, _, visible, _ = _warp_previous_into(world, 21)
-    off, _, visible_off, _ = _warp_previous_into(world, 21, shift_px=0.5)
+    exact, _, visible, _ = warp_previous_into(world, 21)
+    off, _, visible_off, _ = warp_previous_into(world, 21, shift_px=0.5)
     assert exact[visible].mean() < 0.8 * off[visible_off].mean()
 
 

@@ -138,12 +138,16 @@ def fit(
     scheduler_factory: SchedulerFactory | None = None,
     collate_fn: Callable[[list], Any] | None = None,
     on_step_end: Callable[[int, float], None] | None = None,
+    validate: Callable[[nn.Module], Mapping[str, float]] | None = None,
+    validate_every: int = 0,
 ) -> dict[str, Any]:
     """Train ``model`` in place for ``cfg.max_steps`` optimiser steps; resume from ``run_dir`` if possible.
 
     ``optimizer_factory(model)`` defaults to Adam(lr, weight_decay); ``scheduler_factory(optimizer)``
     is stepped once per step. ``on_step_end(step, loss)`` runs on every rank after each step (and
-    after that step's checkpoint). Works as a lone process or under ``torchrun`` (DDP), where
+    after that step's checkpoint). ``validate(model)`` runs every ``validate_every`` steps and at
+    the last one, in eval mode without gradients; its scalars join the curves as ``val/<name>``.
+    A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as a lone process or under ``torchrun`` (DDP), where
     ``cfg.batch_size`` is the global batch. Returns the final metrics (as written to
     ``train_metrics.json``) plus ``resumed_from_step`` (0 for a fresh run).
     """
@@ -152,14 +156,15 @@ def fit(
                 torch.is_deterministic_algorithms_warn_only_enabled())
     try:
         return _fit(info, model, loss_fn, dataset, cfg, Path(run_dir), seed, optimizer_factory,
-                    scheduler_factory, collate_fn, on_step_end)
+                    scheduler_factory, collate_fn, on_step_end, validate, validate_every)
     finally:
         torch.use_deterministic_algorithms(prev_det[0], warn_only=prev_det[1])
         dd.teardown(info)
 
 
 def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: Path, seed: int,
-         optimizer_factory, scheduler_factory, collate_fn, on_step_end) -> dict[str, Any]:
+         optimizer_factory, scheduler_factory, collate_fn, on_step_end, validate=None,
+         validate_every: int = 0) -> dict[str, Any]:
     local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
     if cfg.deterministic:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # required by deterministic cuBLAS
@@ -205,6 +210,8 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
     try:
         while step < cfg.max_steps:
             sampler.set_epoch(epoch)
+            if hasattr(dataset, "set_epoch"):  # e.g. augmentation draws seeded per (seed, epoch, index)
+                dataset.set_epoch(epoch)
             sampler.start = batch_in_epoch * local_batch
             generator.manual_seed(_derived_seed(seed, info.rank, epoch))  # worker seeds: f(seed, epoch)
             for batch in loader:
@@ -237,6 +244,12 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
                 if step % cfg.checkpoint_every == 0 or step == cfg.max_steps:
                     save()
                     last_ckpt_step = step
+                if validate is not None and (step == cfg.max_steps or (validate_every and step % validate_every == 0)):
+                    model.eval()
+                    with torch.no_grad():
+                        scores = validate(model)
+                    model.train()
+                    curves.log(step, {f"val/{k}": float(v) for k, v in scores.items()})
                 if on_step_end is not None:
                     on_step_end(step, value)
                 if step >= cfg.max_steps:

@@ -1,0 +1,131 @@
+"""Reference predictors that need no training (thesis tab:depth-accuracy's non-learnt rows).
+
+A reference is two functions, registered in :data:`REFERENCES`:
+
+- ``fit(params) -> dict``: whatever it needs from the data (statistics of the training split),
+  JSON-able; ``python -m depthcast reference NAME`` writes it, with its provenance (dataset root,
+  GT kind, protocol), to ``runs/references/NAME.json`` (a DVC stage output);
+- ``build(stats, params) -> DepthModel``: the predictor, evaluated like any trained family by
+  ``python -m depthcast evaluate --family NAME --run-dir runs/references`` (its loader,
+  ``load_NAME(run_dir, params)``, is listed in :data:`depthcast.models.registry.FAMILIES`).
+
+``train_mean`` ("LiDAR Train set mean"): a constant map, the mean of every valid GT depth of the
+training split (Zhou's list, both cameras), pooled over points, under the evaluation's GT kind,
+valid range and crop. It is metric, so it is evaluated without median scaling (with it, any
+constant would give the same scores).
+
+Adding "copy the last LiDAR scan" (thesis ch5) follows the same path: ``fit`` returns ``{}`` (or
+the horizon), ``build`` returns a DepthModel whose ``predict(frames, *, entries)`` takes the
+batch's split entries (the evaluation passes them to a ``predict`` with that keyword) and reads
+the scan ``n`` frames before each entry; as the evaluation needs a positive depth at every GT
+point, it must also choose how pixels without a past point are filled.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from depthcast.data.formats import kitti_raw
+from depthcast.data.formats.common import DatasetFormatError, require_file
+from depthcast.errors import UserError
+from depthcast.evaluation.kitti_gt import TRAIN_SPLIT, Drives, ground_truth
+from depthcast.io import atomic_write_json
+from depthcast.metrics.depth import crop_mask
+from depthcast.models.registry import DepthModel
+
+REFERENCE_DIR = Path("runs/references")
+
+
+@dataclass(frozen=True)
+class Reference:
+    fit: Callable[..., dict]
+    build: Callable[[dict, object], DepthModel]
+
+
+def provenance(params) -> dict:
+    """What a fitted reference depends on: it is stale when any of these differ."""
+    e = params.eval
+    return {"kitti_root": str(params.data.root("kitti")), "gt": e.gt, "min_depth": e.min_depth,
+            "max_depth": e.max_depth, "crop": e.crop}
+
+
+# --------------------------------------------------------------------------------- train-set mean
+
+def fit_train_mean(params, progress: bool = True) -> dict:
+    """Mean valid GT depth of the training split, pooled over all points of all its entries."""
+    root = params.data.root("kitti")
+    entries = kitti_raw.read_split(require_file(root / TRAIN_SPLIT, "training split (monodepth2 layout)"), root)
+    if not entries:
+        raise DatasetFormatError(f"{root / TRAIN_SPLIT}: the training split is empty")
+    e = params.eval
+    drives = Drives(root)
+    total, count = 0.0, 0
+    for entry in tqdm(entries, desc="train_mean", unit="img", disable=not progress):
+        gt = ground_truth(drives(entry.folder), entry.frame, entry.cam, e.gt).astype(np.float64)
+        valid = (gt > e.min_depth) & (gt < e.max_depth) & crop_mask(*gt.shape, e.crop).numpy()
+        total += float(gt[valid].sum())
+        count += int(valid.sum())
+    if count == 0:
+        raise DatasetFormatError(f"{root / TRAIN_SPLIT}: no valid {e.gt} ground-truth point in the training split")
+    return {"mean_depth": total / count, "n_points": count, "n_images": len(entries)}
+
+
+def build_train_mean(stats: dict, params) -> DepthModel:
+    mean = float(stats["mean_depth"])
+
+    def predict(frames: torch.Tensor) -> torch.Tensor:
+        b, _, _, h, w = frames.shape
+        return torch.full((b, 1, h, w), mean, dtype=torch.float32, device=frames.device)
+
+    return DepthModel(family="train_mean", predict=predict, input_offsets=(0,), median_scaling=False)
+
+
+REFERENCES: dict[str, Reference] = {
+    "train_mean": Reference(fit_train_mean, build_train_mean),
+}
+
+
+# ------------------------------------------------------------------------------------ fit / load
+
+def _reference(name: str) -> Reference:
+    if name not in REFERENCES:
+        raise UserError(f"unknown reference {name!r}; known: {', '.join(sorted(REFERENCES))}")
+    return REFERENCES[name]
+
+
+def reference_path(name: str, run_dir: str | Path = REFERENCE_DIR) -> Path:
+    return Path(run_dir) / f"{name}.json"
+
+
+def fit_reference(name: str, params, run_dir: str | Path = REFERENCE_DIR, progress: bool = True) -> Path:
+    """Fit reference ``name`` on the training data of ``params``; write ``run_dir/name.json``."""
+    stats = _reference(name).fit(params, progress=progress)
+    return atomic_write_json(reference_path(name, run_dir), {"reference": name, **provenance(params), **stats})
+
+
+def load_reference(name: str, run_dir: str | Path, params) -> DepthModel:
+    """The predictor of a fitted reference; a file fitted under other params is refused."""
+    ref = _reference(name)
+    path = require_file(reference_path(name, run_dir), f"fitted reference (run `python -m depthcast reference {name}`)")
+    try:
+        stats = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DatasetFormatError(f"{path}: unreadable reference file ({err.__class__.__name__})") from None
+    stale = {k: (stats.get(k), v) for k, v in provenance(params).items() if stats.get(k) != v}
+    if stale:
+        k, (had, want) = next(iter(stale.items()))
+        raise UserError(f"{path}: fitted with {k}={had!r} but params say {want!r}; "
+                        f"rerun `python -m depthcast reference {name}`")
+    return ref.build(stats, params)
+
+
+def load_train_mean(run_dir: str | Path, params) -> DepthModel:
+    """Family ``train_mean`` of :data:`depthcast.models.registry.FAMILIES`."""
+    return load_reference("train_mean", run_dir, params)

@@ -1,0 +1,1 @@
+"""Loss functions; each thesis equation lives in exactly one function here (named in its docstring)."""

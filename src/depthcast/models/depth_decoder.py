@@ -1,0 +1,74 @@
+"""Multi-scale depth decoder with sigmoid outputs, and their mapping to depth (thesis ch4 "Depth branch")."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def sigmoid_to_depth(sigma: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
+    """``D = 1 / (a sigma + b)`` with ``a, b`` such that ``D`` spans ``[min_depth, max_depth]`` (thesis ch4/ch6).
+
+    ``b = 1 / max_depth`` (sigma = 0 -> far) and ``a = 1 / min_depth - 1 / max_depth`` (sigma = 1 -> near);
+    ``a sigma + b`` is the (scaled) disparity.
+    """
+    a = 1.0 / min_depth - 1.0 / max_depth
+    b = 1.0 / max_depth
+    return 1.0 / (a * sigma + b)
+
+
+class _Conv3x3(nn.Module):
+    """Reflection-padded 3x3 convolution, optionally followed by ELU (monodepth2's decoder block)."""
+
+    def __init__(self, c_in: int, c_out: int, activation: bool = True):
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, 3, padding=1, padding_mode="reflect")
+        self.act = nn.ELU(inplace=True) if activation else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(self.conv(x))
+
+
+class DepthDecoder(nn.Module):
+    """U-Net decoder over encoder features (strides 2..32), a sigmoid head at each of ``scales`` levels.
+
+    ``forward(features)`` returns a list of ``(B, 1, H / 2^s, W / 2^s)`` sigmoid maps, full
+    resolution (s = 0) first. Levels: conv, x2 nearest upsampling, concatenation with the
+    encoder feature of that stride, conv.
+    """
+
+    def __init__(self, encoder_channels: Sequence[int], channels: Sequence[int] = (16, 32, 64, 128, 256),
+                 scales: int = 4):
+        super().__init__()
+        if len(encoder_channels) != len(channels):
+            raise ValueError(f"{len(encoder_channels)} encoder features but {len(channels)} decoder levels")
+        if not 1 <= scales <= len(channels):
+            raise ValueError(f"scales must be in [1, {len(channels)}], got {scales}")
+        self.scales = scales
+        n = len(channels)
+        self.up_in = nn.ModuleList()
+        self.up_out = nn.ModuleList()
+        c_prev = encoder_channels[-1]
+        for i in reversed(range(n)):
+            self.up_in.append(_Conv3x3(c_prev, channels[i]))
+            skip = encoder_channels[i - 1] if i > 0 else 0
+            self.up_out.append(_Conv3x3(channels[i] + skip, channels[i]))
+            c_prev = channels[i]
+        self.heads = nn.ModuleList(_Conv3x3(channels[s], 1, activation=False) for s in range(scales))
+
+    def forward(self, features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        n = len(self.up_in)
+        x = features[-1]
+        outputs: list[torch.Tensor | None] = [None] * self.scales
+        for level, (conv_in, conv_out) in enumerate(zip(self.up_in, self.up_out)):
+            i = n - 1 - level  # decoder level i works at stride 2**i
+            x = F.interpolate(conv_in(x), scale_factor=2, mode="nearest")
+            if i > 0:
+                x = torch.cat([x, features[i - 1]], dim=1)
+            x = conv_out(x)
+            if i < self.scales:
+                outputs[i] = torch.sigmoid(self.heads[i](x))
+        return outputs
