@@ -175,6 +175,12 @@ stages:
     deps:
       - src/depthcast/claims
       - src/depthcast/metrics/depth.py
+      - results/ch3/per_image/night_no_adapter.csv
+      - results/ch3/per_image/night_two_phase.csv
+      - results/ch3/per_image/night_end_to_end.csv
+      - results/ch3/per_image/night_no_adapter_m_day.csv
+      - results/ch3/per_image/night_two_phase_m_day.csv
+      - results/ch3/per_image/night_end_to_end_m_day.csv
     outs:
       - results/claims.json:
           cache: false
@@ -193,4 +199,372 @@ stages:
       - results/claims/tables:
           cache: false
       - results/claims/figures:
+          cache: false
+
+  # Reference predictors that need no training (thesis tab:depth-accuracy), fitted on the
+  # training split under the evaluation's GT kind and protocol (depthcast.evaluation.references).
+  reference_train_mean:
+    cmd: python -m depthcast reference train_mean
+    deps:
+      - src/depthcast/evaluation/references.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - data/synth/kitti
+    params:
+      - data.kitti_root
+      - eval.gt
+      - eval.min_depth
+      - eval.max_depth
+      - eval.crop
+    outs:
+      - runs/references/train_mean.json
+
+  # Depth evaluation: one stage per evaluated model, all through `python -m depthcast evaluate`
+  # (depthcast.evaluation.depth), writing results/<ch>/metrics/<model>.json (a DVC metric) and
+  # results/<ch>/per_image/<model>.csv + results/<ch>/samples/<model>.npz (git, cache: false).
+  # To add a model: copy this stage as evaluate_<ch>_<model>; in cmd set --chapter, --model (the
+  # result name), --family (a key of depthcast.models.registry.FAMILIES) and --run-dir (what its
+  # training stage wrote); replace the last two deps by the family's module and the training
+  # stage's run-dir output, and keep the rest. For a `foreach` over variants, use
+  # ${key} in --model and --run-dir. Then list the per_image csv as a dep of the claims stage.
+  evaluate_ch4_train_mean:
+    cmd: >-
+      python -m depthcast evaluate --chapter ch4 --model train_mean --family train_mean
+      --run-dir runs/references
+    deps:
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - data/synth/kitti
+      - src/depthcast/evaluation/references.py
+      - runs/references/train_mean.json
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+    metrics:
+      - results/ch4/metrics/train_mean.json:
+          cache: false
+    outs:
+      - results/ch4/per_image/train_mean.csv:
+          cache: false
+      - results/ch4/samples/train_mean.npz:
+          cache: false
+
+  # the same constant, median-scaled per image like a monocular model (the floor it must beat)
+  evaluate_ch4_train_mean_scaled:
+    cmd: >-
+      python -m depthcast evaluate --chapter ch4 --model train_mean_scaled --family train_mean_scaled
+      --run-dir runs/references
+    deps:
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - data/synth/kitti
+      - src/depthcast/evaluation/references.py
+      - runs/references/train_mean.json
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+    metrics:
+      - results/ch4/metrics/train_mean_scaled.json:
+          cache: false
+    outs:
+      - results/ch4/per_image/train_mean_scaled.csv:
+          cache: false
+      - results/ch4/samples/train_mean_scaled.npz:
+          cache: false
+
+  # The ImageNet stand-in: the encoder pre-trained on classifying the synthetic object crops
+  # (CIFAR-10 stand-in; no depth). Depth models start from it where chN.model.encoder_weights
+  # names runs/pretrain/<encoder>/model.safetensors.
+  pretrain_encoder:
+    cmd: python -m depthcast pretrain
+    deps:
+      - src/depthcast/experiments/pretrain.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/training
+      - data/synth/cifar10
+    params:
+      - seed
+      - data.cifar10_root
+      - pretrain
+    outs:
+      - runs/pretrain
+
+  # Chapter 4: the Monodepth2-style baseline, self-supervised on the KITTI Eigen-Zhou split
+  # (depthcast.experiments.ch4); its curves (loss, val/abs_rel on training drives) in dvclive/.
+  train_ch4_monodepth2:
+    cmd: python -m depthcast train ch4 monodepth2
+    deps:
+      - src/depthcast/experiments/ch4.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/geometry
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/training
+      - data/synth/kitti
+    params:
+      - seed
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch4
+    outs:
+      - runs/ch4/monodepth2
+
+  evaluate_ch4_monodepth2:
+    cmd: >-
+      python -m depthcast evaluate --chapter ch4 --model monodepth2 --family monodepth2
+      --run-dir runs/ch4/monodepth2
+    deps:
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - data/synth/kitti
+      - src/depthcast/experiments/ch4.py
+      - runs/ch4/monodepth2
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch4.model
+    metrics:
+      - results/ch4/metrics/monodepth2.json:
+          cache: false
+    outs:
+      - results/ch4/per_image/monodepth2.csv:
+          cache: false
+      - results/ch4/samples/monodepth2.npz:
+          cache: false
+
+  notebook_ch4:
+    cmd: python -m depthcast notebook ch4
+    deps:
+      - notebooks/ch4.py
+      - data/reference/ch4
+      - results/ch4/metrics/monodepth2.json
+      - results/ch4/metrics/train_mean.json
+      - results/ch4/metrics/train_mean_scaled.json
+      - results/ch4/samples/monodepth2.npz
+      - runs/ch4/monodepth2
+      - src/depthcast/report
+    params:
+      - data.height
+      - data.width
+      - eval
+      - ch4
+    outs:
+      - results/ch4/ch4.ipynb:
+          cache: false
+      - results/ch4/ch4.html:
+          cache: false
+      - results/ch4/tables:
+          cache: false
+      - results/ch4/figures:
+          cache: false
+
+  # Chapter 3, "Improving generalization using cGANs": the day→night adapter
+  # (depthcast.experiments.ch3_adapter). M (DeepLabV3+) on day frames; CycleGAN day↔night on the
+  # unpaired training traversals; the adapter trained on eq:adpt_eq with G and M frozen (two-phase)
+  # and, separately, together with a fresh CycleGAN (end to end); then both scored on the rendered
+  # night test traversal. Each run dir holds checkpoint.pt, model.safetensors, train_metrics.json
+  # and its dvclive/ curves.
+  ch3_adapter_segmenter:
+    cmd: python -m depthcast ch3-adapter segmenter
+    deps:
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/training
+      - data/synth/robotcar
+    params:
+      - data.robotcar_root
+      - ch3_adapter.seed
+      - ch3_adapter.height
+      - ch3_adapter.width
+      - ch3_adapter.segmenter
+    outs:
+      - runs/ch3_adapter/segmenter
+
+  ch3_adapter_cyclegan:
+    cmd: python -m depthcast ch3-adapter cyclegan
+    deps:
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/training
+      - data/synth/robotcar
+    params:
+      - data.robotcar_root
+      - ch3_adapter.seed
+      - ch3_adapter.height
+      - ch3_adapter.width
+      - ch3_adapter.crop
+      - ch3_adapter.cyclegan
+    outs:
+      - runs/ch3_adapter/cyclegan
+
+  ch3_adapter_two_phase:
+    cmd: python -m depthcast ch3-adapter two_phase
+    deps:
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/training
+      - data/synth/robotcar
+      - runs/ch3_adapter/segmenter
+      - runs/ch3_adapter/cyclegan
+    params:
+      - data.robotcar_root
+      - ch3_adapter.seed
+      - ch3_adapter.height
+      - ch3_adapter.width
+      - ch3_adapter.crop
+      - ch3_adapter.segmenter
+      - ch3_adapter.cyclegan
+      - ch3_adapter.adapter
+    outs:
+      - runs/ch3_adapter/two_phase
+
+  ch3_adapter_end_to_end:
+    cmd: python -m depthcast ch3-adapter end_to_end
+    deps:
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/training
+      - data/synth/robotcar
+      - runs/ch3_adapter/segmenter
+    params:
+      - data.robotcar_root
+      - ch3_adapter.seed
+      - ch3_adapter.height
+      - ch3_adapter.width
+      - ch3_adapter.crop
+      - ch3_adapter.segmenter
+      - ch3_adapter.cyclegan
+      - ch3_adapter.adapter
+      - ch3_adapter.end_to_end
+    outs:
+      - runs/ch3_adapter/end_to_end
+
+  # Scores on the rendered night test traversal (paired frame by frame with the day test drive):
+  # per system (no_adapter, two_phase, end_to_end) and label source (renderer's labels;
+  # _m_day = the thesis's protocol, labels of M on the paired day frame).
+  ch3_adapter_evaluate:
+    cmd: python -m depthcast ch3-adapter evaluate
+    deps:
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - data/synth/robotcar
+      - runs/ch3_adapter/segmenter
+      - runs/ch3_adapter/cyclegan
+      - runs/ch3_adapter/two_phase
+      - runs/ch3_adapter/end_to_end
+    params:
+      - data.robotcar_root
+      - ch3_adapter.height
+      - ch3_adapter.width
+      - ch3_adapter.segmenter
+      - ch3_adapter.cyclegan
+      - ch3_adapter.adapter
+    metrics:
+      - results/ch3/metrics/adapter.json:
+          cache: false
+    outs:
+      - results/ch3/per_image/night_no_adapter.csv:
+          cache: false
+      - results/ch3/per_image/night_two_phase.csv:
+          cache: false
+      - results/ch3/per_image/night_end_to_end.csv:
+          cache: false
+      - results/ch3/per_image/night_no_adapter_m_day.csv:
+          cache: false
+      - results/ch3/per_image/night_two_phase_m_day.csv:
+          cache: false
+      - results/ch3/per_image/night_end_to_end_m_day.csv:
+          cache: false
+      - results/ch3/samples/adapter.npz:
+          cache: false
+
+  notebook_ch3_adapter:
+    cmd: python -m depthcast notebook ch3_adapter
+    deps:
+      - notebooks/ch3_adapter.py
+      - data/reference/ch3/tab_results_adaptation.csv
+      - results/ch3/metrics/adapter.json
+      - results/ch3/per_image/night_no_adapter.csv
+      - results/ch3/per_image/night_two_phase.csv
+      - results/ch3/per_image/night_end_to_end.csv
+      - results/ch3/per_image/night_no_adapter_m_day.csv
+      - results/ch3/per_image/night_two_phase_m_day.csv
+      - results/ch3/per_image/night_end_to_end_m_day.csv
+      - results/ch3/samples/adapter.npz
+      - runs/ch3_adapter/segmenter/dvclive
+      - runs/ch3_adapter/cyclegan/dvclive
+      - runs/ch3_adapter/two_phase/dvclive
+      - runs/ch3_adapter/end_to_end/dvclive
+      - src/depthcast/claims
+      - src/depthcast/report
+    params:
+      - ch3_adapter
+    outs:
+      - results/ch3_adapter/ch3_adapter.ipynb:
+          cache: false
+      - results/ch3_adapter/ch3_adapter.html:
+          cache: false
+      - results/ch3_adapter/tables:
+          cache: false
+      - results/ch3_adapter/figures:
           cache: false

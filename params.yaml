@@ -62,11 +62,134 @@ eval:
   max_depth: 80.0
   crop: garg
   median_scaling: true
+  gt: lidar
+  batch_size: 8
+  samples: 4
 background:
   example_height: 375
   example_width: 1242
   lidar_density: 0.05
   seed: 0
+ch3_adapter:
+  seed: 0
+  height: 96
+  width: 128
+  crop: 64
+  segmenter:
+    encoder: resnet18
+    encoder_width: 16
+    aspp_channels: 64
+    aspp_rates:
+    - 1
+    - 2
+    - 3
+    low_level_channels: 16
+    decoder_channels: 64
+    train:
+      batch_size: 8
+      lr: 0.001
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 100
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  cyclegan:
+    ngf: 16
+    ndf: 16
+    n_blocks: 3
+    d_layers: 3
+    gan_loss: lsgan
+    lambda_cycle: 10.0
+    lambda_identity: 0.5
+    pool_size: 50
+    beta1: 0.5
+    decay_from: 0.5
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 100
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  adapter:
+    width: 8
+    levels: 3
+    n_blocks: 2
+    target: probabilities
+    train:
+      batch_size: 4
+      lr: 0.001
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 100
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  end_to_end:
+    lambda_adapter: 1.0
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 100
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+pretrain:
+  encoder: resnet18
+  size: 32
+  train:
+    batch_size: 64
+    lr: 0.001
+    weight_decay: 0.0005
+    max_steps: 600
+    checkpoint_every: 200
+    log_every: 25
+    num_workers: 0
+    device: cpu
+    deterministic: true
+ch4:
+  model:
+    encoder: resnet18
+    encoder_weights: null
+    decoder_channels:
+    - 16
+    - 32
+    - 64
+    - 128
+    - 256
+    pose_encoder: resnet18
+    pose_weights: null
+    min_depth: 0.1
+    max_depth: 100.0
+  loss:
+    ssim_alpha: 0.15
+    smoothness: 0.001
+    scales: 4
+    min_reprojection: true
+    automask: true
+    upsample: true
+  train:
+    batch_size: 8
+    lr: 0.0001
+    weight_decay: 0.0
+    max_steps: 1500
+    checkpoint_every: 250
+    log_every: 25
+    num_workers: 0
+    device: cpu
+    deterministic: true
+  precision: fp32
+  lr_decay_at: 0.75
+  augment: true
 bench:
   repeats: 5
   n_images: 8

@@ -384,13 +384,6 @@ def test_a_malformed_prediction_is_one_line(smoke_root, tmp_path, families, monk
     assert not (tmp_path / "results/ch4/metrics/m.json").exists()
 
 
-def test_test_inputs_are_resized_as_the_training_frames():
-    kitti_frames = pytest.importorskip("depthcast.data.kitti_frames")
-    image = np.random.default_rng(0).integers(0, 256, (75, 250, 3), dtype=np.uint8)
-    for h, w in ((64, 192), (96, 320), (75, 250)):
-        assert np.array_equal(ev.resize_input(image, h, w), kitti_frames.resize_image(image, h, w))
-
-
 def test_improved_gt_is_scored_when_asked(smoke_root, tmp_path):
     params = _params(smoke_root, gt="improved")
     references.fit_reference("train_mean", params, tmp_path / "refs", progress=False)

@@ -70,13 +70,19 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     for name in ("kitti", "kitti_odometry", "cityscapes", "nyu_v2", "cifar10", "robotcar"):  # rendered
         manifest = (repo / "data/synth" / name / "MANIFEST.json").read_text()
         assert '"source": "synthetic"' in manifest, name
-    for nb in ("background/background.ipynb", "claims/claims.ipynb", "data/data.ipynb"):  # figures show inline
+    for nb in ("background/background.ipynb", "claims/claims.ipynb", "data/data.ipynb",
+               "ch4/ch4.ipynb"):  # figures show inline
         assert '"image/png"' in (repo / "results" / nb).read_text(), nb
     # the depth evaluation's metrics file (every model's has these keys; train_mean is the first)
     metrics = json.loads((repo / "results/ch4/metrics/train_mean.json").read_text())
     assert set(metrics) == {"all", "static", "dynamic", "per_category_mean", "ranges", "static_share", "_meta"}
     assert metrics["static"] is not None and 0 < metrics["static_share"] < 1  # the synthetic drives have synth_gt
     assert sum(r["share"] for r in metrics["ranges"].values()) == pytest.approx(1.0)
+    # the trained baseline went through the same evaluation, and its table names both sources
+    baseline = json.loads((repo / "results/ch4/metrics/monodepth2.json").read_text())
+    assert baseline["_meta"]["family"] == "monodepth2" and baseline["all"]["abs_rel"] > 0
+    table = (repo / "results/ch4/tables/tab_results.md").read_text()
+    assert "measured here" in table and "thesis (reported)" in table
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

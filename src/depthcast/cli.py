@@ -77,6 +77,67 @@ def _bench(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    import importlib
+
+    p = load_params(args.params)
+    module = importlib.import_module(f"depthcast.experiments.{args.chapter}")
+    metrics = module.train(p, args.model)
+    print(f"{args.chapter}/{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
+    return 0
+
+
+def _pretrain(args) -> int:
+    from depthcast.experiments import pretrain
+
+    p = load_params(args.params)
+    metrics = pretrain.train(p)
+    print(f"wrote {pretrain.encoder_weights_path(p.pretrain.encoder)} ({metrics['steps']} steps)")
+    return 0
+
+
+def _evaluate(args) -> int:
+    from depthcast.evaluation.depth import evaluate, output_paths
+    from depthcast.models.registry import load_depth_model
+
+    p = load_params(args.params)
+    model = load_depth_model(args.family, args.run_dir, p)
+    result = evaluate(model, p, chapter=args.chapter, name=args.model)
+    fmt = lambda row: "null" if row is None else f"{row['abs_rel']:.4f}"  # noqa: E731
+    print(f"{args.chapter}/{args.model}: AbsRel all {fmt(result['all'])}, static {fmt(result['static'])}, "
+          f"dynamic {fmt(result['dynamic'])}, per-category mean {fmt(result['per_category_mean'])} "
+          f"({result['_meta']['n_images']} images)")
+    for note in result["_meta"]["notes"]:
+        print(f"note: {note}")
+    for path in output_paths(args.chapter, args.model).values():
+        print(f"wrote {path}")
+    return 0
+
+
+def _reference(args) -> int:
+    from depthcast.evaluation.references import fit_reference
+
+    p = load_params(args.params)
+    print(f"wrote {fit_reference(args.name, p, args.run_dir)}")
+    return 0
+
+
+def _ch3_adapter(args) -> int:
+    from depthcast.experiments import ch3_adapter
+
+    p = load_params(args.params)
+    result = ch3_adapter.run(args.step, p)
+    if args.step == "evaluate":
+        night = result["night"]
+        print(f"ch3 adapter: M day mIoU {result['day']['exact']['miou']:.4f}; night mIoU (exact / thesis protocol) "
+              + ", ".join(f"{s} {night[s]['exact']['miou']:.4f} / {night[s]['m_day']['miou']:.4f}"
+                          for s in ch3_adapter.SYSTEMS))
+        print(f"wrote {ch3_adapter.METRICS}, {ch3_adapter.SAMPLES}, {ch3_adapter.RESULTS / 'per_image'}/night_*.csv")
+    else:
+        print(f"wrote {ch3_adapter.run_dir(args.step)} (final loss {result['final_loss']:.4g})")
+    return 0
+
+
 def _kernel(args) -> int:
     from depthcast.report.notebooks import register_kernel
 
@@ -107,9 +168,25 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("claims", _claims, "stage: evaluate the claims ledger into results/claims.json", params=False)
     p.add_argument("--results", default="results")
     p.add_argument("-o", "--output", default="results/claims.json")
+    command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
+    p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
+    p.add_argument("chapter", choices=["ch4"])
+    p.add_argument("model")
     p = command("bench", _bench, "run benchmarks/NAME.py, write results/bench/NAME.json")
     p.add_argument("name")
     p.add_argument("--dir", default="benchmarks", help="folder holding the benchmark modules")
+    p = command("evaluate", _evaluate, "stage: evaluate a depth model on the KITTI test split into "
+                "results/CHAPTER/{metrics,per_image,samples}/MODEL.*")
+    p.add_argument("--chapter", required=True, choices=("ch3", "ch4", "ch5", "ch6"))
+    p.add_argument("--model", required=True, help="result name (e.g. monodepth2, A6, ours_0.5s)")
+    p.add_argument("--family", required=True, help="model family (depthcast.models.registry.FAMILIES)")
+    p.add_argument("--run-dir", required=True, type=Path, help="what the family's training stage wrote")
+    p = command("reference", _reference, "stage: fit a reference predictor (train_mean) into runs/references/")
+    p.add_argument("name")
+    p.add_argument("--run-dir", type=Path, default=Path("runs/references"))
+    p = command("ch3-adapter", _ch3_adapter, "stage: chapter 3 day→night adapter (M, CycleGAN, two-phase and "
+                "end-to-end adapters, evaluation)")
+    p.add_argument("step", choices=("segmenter", "cyclegan", "two_phase", "end_to_end", "evaluate"))
     command("kernel", _kernel, "register this interpreter as the 'depthcast' Jupyter kernel", params=False)
     return parser
 

@@ -34,6 +34,13 @@ class ConfigError(UserError, ValueError):
     """A bad ``params.yaml``; ``str(err)`` is one line naming the key and the problem."""
 
 
+def _depth_range_ordered(section):
+    """Validator of the sections with a ``min_depth`` < ``max_depth`` pair."""
+    if section.max_depth <= section.min_depth:
+        raise ValueError(f"max_depth ({section.max_depth}) must exceed min_depth ({section.min_depth})")
+    return section
+
+
 class Section(BaseModel):
     # strict: "8.0" is not a batch size nor "yes" a boolean; say so instead of coercing.
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
@@ -96,12 +103,14 @@ class DepthEvalConfig(Section):
     max_depth: PositiveFloat
     crop: Literal["garg", "eigen", "none"]
     median_scaling: bool
+    # Which KITTI ground truth is scored: the test frame's raw LiDAR scan projected into the
+    # camera (the Eigen protocol the thesis follows: "all points that have LiDAR ground truth")
+    # or the improved dense GT of proj_depth/groundtruth (Uhrig et al.; 652 of 697 real test frames).
+    gt: Literal["lidar", "improved"]
+    batch_size: PositiveInt   # test images per forward pass (depthcast.evaluation.depth)
+    samples: NonNegativeInt   # first test images whose maps are kept in results/<ch>/samples/ for figures
 
-    @model_validator(mode="after")
-    def _range(self) -> "DepthEvalConfig":
-        if self.max_depth <= self.min_depth:
-            raise ValueError(f"max_depth ({self.max_depth}) must exceed min_depth ({self.min_depth})")
-        return self
+    _range = model_validator(mode="after")(lambda self: _depth_range_ordered(self))
 
 
 class BackgroundConfig(Section):
@@ -173,6 +182,123 @@ class SynthConfig(Section):
     robotcar: SynthRobotcarConfig
 
 
+class DepthNetConfig(Section):
+    """A monocular depth network and its pose network (thesis ch4 "Depth branch", ch6 setup)."""
+
+    encoder: str                       # timm model name, e.g. resnet18, resnet34, efficientnet_b0
+    encoder_weights: str | None        # local weights file; null = from scratch (nothing is downloaded)
+    decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]
+    pose_encoder: str
+    pose_weights: str | None
+    min_depth: PositiveFloat           # D = 1 / (a sigma + b) spans [min_depth, max_depth]
+    max_depth: PositiveFloat
+
+    _range = model_validator(mode="after")(lambda self: _depth_range_ordered(self))
+
+
+class ObjectiveConfig(Section):
+    """The self-supervised objective (``depthcast.losses.reprojection``); every part switchable."""
+
+    ssim_alpha: Annotated[float, Field(ge=0, le=1)]   # weight of L1 in eq:ssim (thesis 0.15)
+    smoothness: NonNegativeFloat                      # alpha_d (thesis 1e-3)
+    scales: Annotated[int, Field(ge=1, le=4)]
+    min_reprojection: bool
+    automask: bool
+    upsample: bool                                    # every scale's error at full resolution
+
+
+class PretrainConfig(Section):
+    """The ImageNet stand-in: an encoder classifying the synthetic object crops (no depth seen)."""
+
+    encoder: str
+    size: PositiveInt          # crops (32x32) are resized to size x size
+    train: TrainConfig
+
+
+class Ch4Config(Section):
+    """Chapter 4: the Monodepth2-style baseline (and, later, the instance-aware method)."""
+
+    model: DepthNetConfig
+    loss: ObjectiveConfig
+    train: TrainConfig
+    precision: Literal["fp32", "bf16"]   # bf16 autocast for the networks; losses and geometry in fp32
+    lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1
+    augment: bool                        # flip + colour jitter (thesis p = 0.5 / p = 1)
+
+
+class Ch3SegmenterConfig(Section):
+    """The segmentation model M of chapter 3 (DeepLabV3+, ``depthcast.models.segmentation``)."""
+
+    encoder: str                       # timm backbone, from scratch (nothing is downloaded)
+    encoder_width: NonNegativeInt      # ResNet stage widths w, 2w, 4w, 8w; 0 = the backbone's own
+    aspp_channels: PositiveInt
+    aspp_rates: Annotated[list[PositiveInt], Field(min_length=1)]   # atrous rates at output stride 16
+    low_level_channels: PositiveInt
+    decoder_channels: PositiveInt
+    train: TrainConfig                 # on the day training traversal, cross-entropy, flips only
+
+
+class Ch3CycleGanConfig(Section):
+    """The day→night CycleGAN (``depthcast.models.gan``): ResNet generators, PatchGAN discriminators."""
+
+    ngf: PositiveInt
+    ndf: PositiveInt
+    n_blocks: NonNegativeInt           # ResNet blocks of each generator (CycleGAN: 9 at 256², 6 at 128²)
+    d_layers: PositiveInt              # PatchGAN depth (3: 70×70 patches)
+    gan_loss: Literal["lsgan", "bce"]
+    lambda_cycle: NonNegativeFloat     # thesis λ (CycleGAN: 10)
+    lambda_identity: NonNegativeFloat  # identity weight relative to λ_cycle (CycleGAN: 0.5)
+    pool_size: NonNegativeInt          # image pool of past fakes per discriminator (CycleGAN: 50)
+    beta1: Annotated[float, Field(ge=0, lt=1)]
+    decay_from: Annotated[float, Field(ge=0, le=1)]   # share of max_steps after which lr decays linearly to 0
+    train: TrainConfig
+
+
+class Ch3AdapterNetConfig(Section):
+    """The adapter A (fig:ch3_architecture) and its loss eq:adpt_eq (two-phase training)."""
+
+    width: PositiveInt                 # channels of the first level (doubling per level)
+    levels: PositiveInt                # max-pool steps
+    n_blocks: NonNegativeInt           # ResNet blocks at the lowest resolution
+    target: Literal["probabilities", "labels"]   # what M(I_day) is in |M(A(.)) - M(I_day)| (see adapter_loss)
+    train: TrainConfig                 # phase two: G and M frozen; lr also the adapter's lr end to end
+
+
+class Ch3EndToEndConfig(Section):
+    """CycleGAN and adapter trained together: L = lambda_adapter L_adpt + L_CycleGAN."""
+
+    lambda_adapter: NonNegativeFloat
+    train: TrainConfig                 # lr: the CycleGAN's; the adapter keeps adapter.train.lr
+
+
+class Ch3AdapterConfig(Section):
+    """Chapter 3, "Improving generalization using cGANs": M, CycleGAN, adapter (two-phase, end to end)."""
+
+    seed: NonNegativeInt
+    height: PositiveInt                # network input; the traversals are resized to it if needed
+    width: PositiveInt
+    crop: NonNegativeInt               # square random crops for GAN and adapter training; 0 = whole frames
+    segmenter: Ch3SegmenterConfig
+    cyclegan: Ch3CycleGanConfig
+    adapter: Ch3AdapterNetConfig
+    end_to_end: Ch3EndToEndConfig
+
+    @field_validator("height", "width")
+    @classmethod
+    def _divisible_by_stride(cls, v: int) -> int:
+        if v % NETWORK_STRIDE:
+            raise ValueError(f"must be a multiple of {NETWORK_STRIDE} (the encoders' stride), got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _crop_fits(self) -> "Ch3AdapterConfig":
+        if self.crop % NETWORK_STRIDE:
+            raise ValueError(f"crop must be 0 or a multiple of {NETWORK_STRIDE}, got {self.crop}")
+        if self.crop > min(self.height, self.width):
+            raise ValueError(f"crop ({self.crop}) exceeds the input size {self.height}x{self.width}")
+        return self
+
+
 class BenchConfig(Section):
     repeats: PositiveInt
     n_images: PositiveInt
@@ -186,6 +312,9 @@ class Params(Section):
     train: TrainConfig
     eval: DepthEvalConfig
     background: BackgroundConfig
+    ch3_adapter: Ch3AdapterConfig
+    pretrain: PretrainConfig
+    ch4: Ch4Config
     bench: BenchConfig
 
 
@@ -215,15 +344,89 @@ def _synth(scale: str) -> dict:
                 robotcar=dict(height=96, width=128, train_frames=160, test_frames=40))
 
 
-_EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True)
+_OBJECTIVE = dict(ssim_alpha=0.15, smoothness=1e-3, scales=4, min_reprojection=True, automask=True,
+                  upsample=True)
+
+
+def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256)) -> dict:
+    return dict(encoder=encoder, encoder_weights=None, decoder_channels=list(decoder), pose_encoder=encoder,
+                pose_weights=None, min_depth=0.1, max_depth=100.0)
+
+
+def _pretrain(name: str) -> dict:
+    steps = {"smoke": 3, "cpu": 600, "paper": 20_000}[name]
+    train = dict(batch_size=4 if name == "smoke" else 64, lr=1e-3, weight_decay=5e-4, max_steps=steps,
+                 checkpoint_every=max(steps // 3, 1), log_every=1 if name == "smoke" else 25,
+                 num_workers=0 if name != "paper" else 8, device="cpu" if name != "paper" else "auto",
+                 deterministic=name != "paper")
+    return dict(encoder="resnet18", size=32, train=train)
+
+
+def _ch4(name: str) -> dict:
+    if name == "smoke":
+        train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
+                     num_workers=0, device="cpu", deterministic=True)
+        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=0.75,
+                    augment=True)
+    if name == "cpu":
+        train = dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=1500, checkpoint_every=250, log_every=25,
+                     num_workers=0, device="cpu", deterministic=True)
+        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=0.75,
+                    augment=True)
+    # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15)
+    train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
+                 log_every=100, num_workers=8, device="auto", deterministic=False)
+    return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=15 / 40,
+                augment=True)
+
+
+_EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,
+                   samples=4)
 _BACKGROUND = dict(example_height=375, example_width=1242, lidar_density=0.05, seed=0)
+
+
+def _ch3_adapter(name: str) -> dict:
+    """Chapter 3 day→night adapter. cpu: narrow networks on 64² crops of the 96×128 RobotCar stand-in,
+    sized to train every stage in about 6 minutes on 2 cores; equal steps and batch for the
+    two-phase adapter and the end-to-end run, so the two see the same number of samples."""
+    def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
+        return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
+                    log_every=log, num_workers=workers, device=device, deterministic=det)
+
+    if name == "smoke":
+        seg = dict(encoder="resnet18", encoder_width=8, aspp_channels=16, aspp_rates=[1, 2], low_level_channels=8,
+                   decoder_channels=16, train=train(2, 1e-3, 3, 3, 1))
+        gan = dict(ngf=8, ndf=8, n_blocks=1, d_layers=2, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
+                   pool_size=50, beta1=0.5, decay_from=0.5, train=train(2, 2e-4, 3, 3, 1))
+        ada = dict(width=8, levels=2, n_blocks=1, target="probabilities", train=train(2, 1e-3, 3, 3, 1))
+        return dict(seed=0, height=64, width=96, crop=32, segmenter=seg, cyclegan=gan, adapter=ada,
+                    end_to_end=dict(lambda_adapter=1.0, train=train(2, 2e-4, 3, 3, 1)))
+    if name == "cpu":
+        seg = dict(encoder="resnet18", encoder_width=16, aspp_channels=64, aspp_rates=[1, 2, 3], low_level_channels=16,
+                   decoder_channels=64, train=train(8, 1e-3, 300, 100, 10))
+        gan = dict(ngf=16, ndf=16, n_blocks=3, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
+                   pool_size=50, beta1=0.5, decay_from=0.5, train=train(4, 2e-4, 300, 100, 10))
+        ada = dict(width=8, levels=3, n_blocks=2, target="probabilities", train=train(4, 1e-3, 300, 100, 10))
+        return dict(seed=0, height=96, width=128, crop=64, segmenter=seg, cyclegan=gan, adapter=ada,
+                    end_to_end=dict(lambda_adapter=1.0, train=train(4, 2e-4, 300, 100, 10)))
+    # paper: DeepLabV3+ as published (ResNet-101, 256 channels, rates 6/12/18), CycleGAN as published
+    # (ngf = ndf = 64, 9 blocks, 256² crops, batch 1, lr 2e-4 for 100 + 100 epochs of linear decay)
+    seg = dict(encoder="resnet101", encoder_width=0, aspp_channels=256, aspp_rates=[6, 12, 18], low_level_channels=48,
+               decoder_channels=256, train=train(8, 1e-4, 50_000, 5000, 100, 8, "auto", False))
+    gan = dict(ngf=64, ndf=64, n_blocks=9, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
+               pool_size=50, beta1=0.5, decay_from=0.5, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
+    ada = dict(width=32, levels=4, n_blocks=3, target="probabilities",
+               train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
+    return dict(seed=0, height=384, width=512, crop=256, segmenter=seg, cyclegan=gan, adapter=ada,
+                end_to_end=dict(lambda_adapter=1.0, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False)))
 
 
 def preset(name: str) -> Params:
     """The complete configuration of preset ``name`` (``smoke``, ``cpu`` or ``paper``)."""
     if name not in PRESETS:
         raise ConfigError(f"preset: unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
-    common = dict(preset=name, seed=0, eval=_EVAL_KITTI, background=_BACKGROUND)
+    common = dict(preset=name, seed=0, eval=_EVAL_KITTI, background=_BACKGROUND, pretrain=_pretrain(name),
+                  ch4=_ch4(name))
     if name == "smoke":
         cfg = dict(
             common,
@@ -249,6 +452,7 @@ def preset(name: str) -> Params:
                        log_every=100, num_workers=8, device="auto", deterministic=False),
             bench=dict(repeats=10, n_images=32),
         )
+    cfg["ch3_adapter"] = _ch3_adapter(name)
     return validate(cfg)
 
 

@@ -16,7 +16,7 @@ through :func:`depthcast.models.registry.load_depth_model` and writes
 Protocol (DESIGN §5, thesis sec:depth-eval and the chapters' setups):
 
 - inputs: the frames at the model's ``input_offsets`` from the test frame, resized to
-  ``data.height`` x ``data.width`` (:func:`resize_input`, as training resizes), RGB in [0, 1];
+  ``data.height`` x ``data.width`` (:func:`~depthcast.data.kitti_frames.resize_image`, the training frames' resize), RGB in [0, 1];
 - the predicted depth is inverted to disparity, resized bilinearly to the GT size and inverted
   back (the KITTI convention);
 - ground truth (``eval.gt``): ``lidar`` = the test frame's raw LiDAR scan projected into the
@@ -61,7 +61,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Sequence
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -69,6 +68,7 @@ from tqdm import tqdm
 
 from depthcast.data.formats import kitti_raw, synth_gt
 from depthcast.data.formats.common import DatasetFormatError
+from depthcast.data.kitti_frames import resize_image
 from depthcast.errors import UserError
 from depthcast.evaluation.kitti_gt import TEST_SPLIT, Drives, ground_truth
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
@@ -95,14 +95,6 @@ class ModelOutputError(UserError):
 
 # ----------------------------------------------------------------------------------------- inputs
 
-def resize_input(image: np.ndarray, height: int, width: int) -> np.ndarray:
-    """(H, W, 3) uint8 -> (height, width, 3), area-averaged: the same resize as the training
-    frames (:func:`depthcast.data.kitti_frames.resize_image`; a test keeps the two equal)."""
-    if image.shape[:2] == (height, width):
-        return image
-    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-
-
 def read_test_split(root: Path) -> list[kitti_raw.SplitEntry]:
     entries = kitti_raw.read_split(root / TEST_SPLIT, root)
     if not entries:
@@ -126,7 +118,7 @@ def _input_frames(drive, entry, offsets: Sequence[int], height: int, width: int)
         f = entry.frame + o
         if f < 0:
             raise DatasetFormatError(f"{item_id(entry)}: input frame {f} (offset {o}) does not exist")
-        out.append(resize_input(drive.image(f, entry.cam), height, width))
+        out.append(resize_image(drive.image(f, entry.cam), height, width))
     return np.stack(out).transpose(0, 3, 1, 2).astype(np.float32) / 255.0
 
 

@@ -129,3 +129,12 @@ def load_reference(name: str, run_dir: str | Path, params) -> DepthModel:
 def load_train_mean(run_dir: str | Path, params) -> DepthModel:
     """Family ``train_mean`` of :data:`depthcast.models.registry.FAMILIES`."""
     return load_reference("train_mean", run_dir, params)
+
+
+def load_train_mean_scaled(run_dir: str | Path, params) -> DepthModel:
+    """Family ``train_mean_scaled``: the same constant map, median-scaled per image as a monocular
+    model is. The scale turns it into each image's GT median, so this is the floor that a
+    median-scaled monocular network has to beat (no image structure at all)."""
+    model = load_train_mean(run_dir, params)
+    return DepthModel(family="train_mean_scaled", predict=model.predict, input_offsets=model.input_offsets,
+                      median_scaling=True)

@@ -9,6 +9,7 @@ generic :func:`depthcast.training.fit`; this module owns only the forward pass a
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from depthcast.config import Ch4Config, DepthNetConfig, Params
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, parse_sequence, split_index
 from depthcast.data.sequences import CH4, SnippetAugment, SnippetDataset, SnippetSpec
+from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions, self_supervised_loss
 from depthcast.metrics.depth import EvalProtocol, evaluate_image
 from depthcast.models.depth_decoder import DepthDecoder, sigmoid_to_depth
@@ -30,6 +32,7 @@ from depthcast.models.registry import DepthModel
 from depthcast.training import WEIGHTS_NAME, fit
 
 RUNS = Path("runs/ch4")
+MODELS = ("monodepth2",)  # what `python -m depthcast train ch4 NAME` trains
 
 
 class MonocularDepthPose(nn.Module):
@@ -116,10 +119,7 @@ class TrainValidation:
             self.gts.append(torch.from_numpy(synth_gt.read_dense_depth(drive.path, frame, cam)))
         self.protocol = EvalProtocol.from_config(params.eval)
 
-    def __call__(self, model: nn.Module) -> dict[str, float]:
-        if not self.images:
-            return {}
-        predict = depth_predictor(model)
+    def score(self, predict: Callable[[torch.Tensor], torch.Tensor]) -> dict[str, float]:
         scores: list[dict[str, float]] = []
         for k in range(0, len(self.images), 16):
             depth = predict(torch.stack(self.images[k:k + 16])[:, None])
@@ -128,6 +128,13 @@ class TrainValidation:
                                                        align_corners=False)[0, 0]
                 scores.append(evaluate_image(gt, 1 / pred, self.protocol)["all"])
         return {m: float(np.mean([s[m] for s in scores])) for m in ("abs_rel", "rmse", "a1")}
+
+    def __call__(self, model: nn.Module) -> dict[str, float]:
+        return self.score(depth_predictor(model)) if self.images else {}
+
+    def constant_reference(self) -> dict[str, float]:
+        """The same frames scored for a constant map (median-scaled: each image's GT median)."""
+        return self.score(lambda frames: torch.ones(frames.shape[0], 1, *frames.shape[-2:])) if self.images else {}
 
 
 def depth_predictor(model: MonocularDepthPose) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -148,6 +155,8 @@ def build_model(cfg: Ch4Config) -> MonocularDepthPose:
 def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None,
           run_dir: Path | None = None, validate_every: int | None = None) -> dict[str, Any]:
     """Train the Monodepth2-style baseline into ``runs/ch4/<name>``; returns fit's metrics."""
+    if cfg is None and name not in MODELS:
+        raise ValueError(f"unknown chapter-4 model {name!r}; choose one of {', '.join(MODELS)}")
     cfg = cfg or params.ch4
     torch.manual_seed(params.seed)  # the initial weights
     model = build_model(cfg)
@@ -159,9 +168,16 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
         return torch.optim.lr_scheduler.MultiStepLR(optimizer, milestones=[decay_at], gamma=0.1)
 
     every = validate_every if validate_every is not None else max(cfg.train.checkpoint_every, 1)
-    return fit(model, make_loss_fn(CH4, ObjectiveOptions.from_config(cfg.loss), cfg.precision), dataset,
-               cfg.train, run_dir or RUNS / name, seed=params.seed, scheduler_factory=scheduler,
-               validate=TrainValidation(params), validate_every=every)
+    run_dir = Path(run_dir or RUNS / name)
+    start = time.perf_counter()
+    metrics = fit(model, make_loss_fn(CH4, ObjectiveOptions.from_config(cfg.loss), cfg.precision), dataset,
+                  cfg.train, run_dir, seed=params.seed, scheduler_factory=scheduler,
+                  validate=TrainValidation(params), validate_every=every)
+    # wall time of this invocation (a resumed run counts only what it trained), for the closing notes
+    atomic_write_json(run_dir / "train_time.json", {
+        "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],
+        "torch_threads": torch.get_num_threads()})
+    return metrics
 
 
 def load_monodepth2(run_dir: Path, params: Params) -> DepthModel:

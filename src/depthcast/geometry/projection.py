@@ -7,6 +7,8 @@ takes. ``(u, v)`` is the pixel centre (see the package docstring).
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 #: Points with z below this are "behind the camera": :func:`project` divides by ``max(z, eps)``.
@@ -35,6 +37,14 @@ def pixel_grid(H: int, W: int, dtype: torch.dtype = torch.float32, device: torch
     return torch.stack([u, v], dim=-1)
 
 
+@functools.lru_cache(maxsize=16)
+def _homogeneous_pixels(H: int, W: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """``(3, H, W)`` ``[u, v, 1]`` of every pixel, built once per size (a training step backprojects
+    at every scale and for every source); read-only, do not modify."""
+    grid = pixel_grid(H, W, dtype, device)
+    return torch.cat([grid.permute(2, 0, 1), torch.ones_like(grid[None, ..., 0])], dim=0)
+
+
 def backproject(depth: torch.Tensor, K_inv: torch.Tensor) -> torch.Tensor:
     """Camera-frame 3D points of every pixel: ``X = D(p) K^-1 [u, v, 1]^T``.
 
@@ -50,9 +60,7 @@ def backproject(depth: torch.Tensor, K_inv: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"depth must be (B, 1, H, W), got {tuple(depth.shape)}")
     B, _, H, W = depth.shape
     K_inv = batched(K_inv, B, (3, 3), "K_inv").to(depth.dtype)
-    grid = pixel_grid(H, W, depth.dtype, depth.device)
-    pix = torch.cat([grid.permute(2, 0, 1), torch.ones_like(grid[None, ..., 0])], dim=0)  # (3, H, W)
-    rays = torch.einsum("bij,jhw->bihw", K_inv, pix)
+    rays = torch.einsum("bij,jhw->bihw", K_inv, _homogeneous_pixels(H, W, depth.dtype, depth.device))
     return rays * depth
 
 

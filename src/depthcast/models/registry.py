@@ -20,6 +20,7 @@ from depthcast.errors import UserError
 FAMILIES: dict[str, str] = {
     "monodepth2": "depthcast.experiments.ch4:load_monodepth2",
     "train_mean": "depthcast.evaluation.references:load_train_mean",
+    "train_mean_scaled": "depthcast.evaluation.references:load_train_mean_scaled",
 }
 
 

@@ -1,0 +1,156 @@
+"""Speed of the chapter-4 Monodepth2-style training step and of depth inference, on this machine.
+
+One training step = depth network on the target, pose network on both (source, target) pairs,
+the objective over four scales upsampled to full resolution with two sources, minimum
+reprojection and auto-mask, backward and an Adam step — what ``train_ch4_monodepth2`` does per
+batch (the data loading excluded). Measured at the ``cpu`` preset's size and at the thesis's
+192x640, in fp32 and with bf16 autocast (``ch4.precision``); inference fps of the depth network
+at 192x640.
+
+``reference design``: the same networks and objective written the way the widely used public
+implementation organises it — the pose network run once per source, every source warped and
+scored on its own, the identity (auto-mask) error recomputed at every scale, pixel grids built
+anew per call, SSIM through a 3x3 average-pooling layer — so the ratio shows what removing that
+waste buys. Both compute the same loss (checked here on the first batch, in eval mode; see below).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from depthcast.config import preset
+from depthcast.experiments import ch4
+from depthcast.geometry import pose_vec_to_matrix
+from depthcast.losses.photometric import edge_aware_smoothness
+from depthcast.losses.reprojection import IDENTITY_TIE_BREAK, ObjectiveOptions
+
+
+def _batch(B: int, H: int, W: int, seed: int = 0) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    coarse = torch.rand(B, 3, 3, H // 8, W // 8, generator=g)
+    images = F.interpolate(coarse.flatten(0, 1), size=(H, W), mode="bilinear", align_corners=False)
+    K = torch.tensor([[0.58 * W, 0, 0.5 * W - 0.5], [0, 1.92 * H, 0.5 * H - 0.5], [0, 0, 1.0]])
+    return {"image": images.view(B, 3, 3, H, W), "K": K.expand(B, 3, 3).clone()}
+
+
+# ---- the reference organisation (see the module docstring), for the ratio only ----------------
+
+def _ref_ssim(x, y):
+    pool = torch.nn.AvgPool2d(3, 1)
+    pad = torch.nn.ReflectionPad2d(1)
+    x, y = pad(x), pad(y)
+    mu_x, mu_y = pool(x), pool(y)
+    sx = pool(x * x) - mu_x**2
+    sy = pool(y * y) - mu_y**2
+    sxy = pool(x * y) - mu_x * mu_y
+    n = (2 * mu_x * mu_y + 0.01**2) * (2 * sxy + 0.03**2)
+    d = (mu_x**2 + mu_y**2 + 0.01**2) * (sx + sy + 0.03**2)
+    return torch.clamp((1 - n / d) / 2, 0, 1)
+
+
+def _ref_pe(a, b):
+    return 0.85 * _ref_ssim(a, b).mean(1, True) + 0.15 * (a - b).abs().mean(1, True)
+
+
+def _ref_warp(src, depth, T, K):
+    B, _, H, W = depth.shape
+    v, u = torch.meshgrid(torch.arange(H, dtype=depth.dtype), torch.arange(W, dtype=depth.dtype), indexing="ij")
+    pix = torch.stack([u, v, torch.ones_like(u)]).view(1, 3, -1).expand(B, 3, -1)
+    cam = (torch.linalg.inv(K) @ pix) * depth.view(B, 1, -1)
+    cam = torch.cat([cam, torch.ones_like(cam[:, :1])], 1)
+    P = (K @ T[:, :3, :])
+    p = P @ cam
+    uv = p[:, :2] / (p[:, 2:3] + 1e-7)
+    grid = torch.stack([uv[:, 0] / (W - 1), uv[:, 1] / (H - 1)], -1).view(B, H, W, 2) * 2 - 1
+    return F.grid_sample(src, grid, padding_mode="border", align_corners=True)
+
+
+def reference_loss(model, batch, options: ObjectiveOptions):
+    images = batch["image"]
+    K = batch["K"]
+    target = images[:, 1]
+    H, W = target.shape[-2:]
+    disps = model.depth_outputs(target)
+    poses = {}
+    for o, (a, b) in ((-1, (images[:, 0], target)), (1, (target, images[:, 2]))):
+        aa, t = model.pose(a, b)  # one pose-network call per source
+        poses[o] = pose_vec_to_matrix(aa, t, invert=o < 0)
+    total = 0
+    for s, disp in enumerate(disps):
+        disp_up = F.interpolate(disp, (H, W), mode="bilinear", align_corners=False)
+        depth = model.to_depth(disp_up)
+        reproj, ident = [], []
+        for o, src in ((-1, images[:, 0]), (1, images[:, 2])):
+            reproj.append(_ref_pe(target, _ref_warp(src, depth, poses[o], K)))
+            ident.append(_ref_pe(target, src) - IDENTITY_TIE_BREAK)  # recomputed at every scale; our tie rule
+        combined = torch.cat(ident + reproj, 1)
+        best, idx = combined.min(1, keepdim=True)
+        mu = (idx >= len(ident)).float()
+        img_s = F.interpolate(target, size=disp.shape[-2:], mode="area") if s else target
+        total = total + (mu * best).mean() + options.smoothness * edge_aware_smoothness(disp, img_s) / 2**s
+    return total / len(disps)
+
+
+# ---- measurement --------------------------------------------------------------------------------
+
+def run(cfg, timeit) -> dict:
+    params = preset("cpu")
+    ch = params.ch4
+    options = ObjectiveOptions.from_config(ch.loss)
+    B = ch.train.batch_size
+    results = {"batch_size": B, "encoder": ch.model.encoder, "steps": {}, "inference": {}}
+    sizes = {"cpu_preset": (params.data.height, params.data.width), "thesis_192x640": (192, 640)}
+    for size_name, (H, W) in sizes.items():
+        batch = _batch(B, H, W)
+        for precision in ("fp32", "bf16"):
+            torch.manual_seed(0)
+            model = ch4.build_model(ch)
+            opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+            loss_fn = ch4.make_loss_fn(ch4.CH4, options, precision)
+
+            def step():
+                loss, _ = loss_fn(model, batch)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+
+            t = timeit(step)
+            results["steps"][f"{size_name}/{precision}"] = {**t, "samples_per_s": B / t["median_s"]}
+        # the reference organisation, fp32, same initial weights
+        torch.manual_seed(0)
+        model = ch4.build_model(ch)
+        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        # Same loss, checked in eval mode: in training mode our pose network sees both pairs as one
+        # batch, so its batch-norm statistics (not the computation) differ from one call per pair.
+        # Up to 1e-3 relative: with the near-identity poses of an untrained network, warped and
+        # unwarped errors tie on many pixels and float round-off (~1e-5) flips their auto-mask.
+        model.eval()
+        with torch.no_grad():
+            ours = float(ch4.make_loss_fn(ch4.CH4, options, "fp32")(model, batch)[0])
+            ref = float(reference_loss(model, batch, options))
+        model.train()
+
+        def ref_step():
+            loss = reference_loss(model, batch, options)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        t = timeit(ref_step)
+        ratio = results["steps"][f"{size_name}/fp32"]["samples_per_s"] / (B / t["median_s"])
+        results["steps"][f"{size_name}/reference_design_fp32"] = {
+            **t, "samples_per_s": B / t["median_s"], "same_loss": abs(ours - ref) < 1e-3 * max(abs(ref), 1e-8),
+            "loss_ours": ours, "loss_reference": ref, "speedup_ours_over_reference": ratio}
+    # depth-network inference at the thesis's size, batch 1
+    torch.manual_seed(0)
+    model = ch4.build_model(ch).eval()
+    image = _batch(1, 192, 640)["image"][:, 1]
+    for precision in ("fp32", "bf16"):
+        def infer():
+            with torch.no_grad(), ch4._autocast(precision, image.device):
+                model.to_depth(model.depth_outputs(image)[0].float())
+
+        t = timeit(infer)
+        results["inference"][f"192x640/{precision}"] = {**t, "fps": 1.0 / t["median_s"]}
+    return results
