@@ -331,6 +331,7 @@ stages:
       - src/depthcast/metrics/depth.py
       - src/depthcast/training
       - data/synth/kitti
+      - runs/pretrain
     params:
       - seed
       - data.kitti_root

@@ -10,8 +10,8 @@ data:
   nyu_v2_root: data/synth/nyu_v2
   cifar10_root: data/synth/cifar10
   robotcar_root: data/synth/robotcar
-  height: 96
-  width: 320
+  height: 64
+  width: 192
 synth:
   seed: 0
   workers: 2
@@ -159,7 +159,7 @@ pretrain:
 ch4:
   model:
     encoder: resnet18
-    encoder_weights: null
+    encoder_weights: runs/pretrain/resnet18/model.safetensors
     decoder_channels:
     - 16
     - 32
@@ -167,7 +167,7 @@ ch4:
     - 128
     - 256
     pose_encoder: resnet18
-    pose_weights: null
+    pose_weights: runs/pretrain/resnet18/model.safetensors
     min_depth: 0.1
     max_depth: 100.0
   loss:
@@ -179,15 +179,15 @@ ch4:
     upsample: true
   train:
     batch_size: 8
-    lr: 0.0001
+    lr: 0.0005
     weight_decay: 0.0
     max_steps: 1500
-    checkpoint_every: 250
+    checkpoint_every: 100
     log_every: 25
     num_workers: 0
     device: cpu
     deterministic: true
-  precision: fp32
+  precision: bf16
   lr_decay_at: 0.75
   augment: true
 bench:

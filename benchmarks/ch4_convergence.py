@@ -2,7 +2,7 @@
 
 Self-supervision from random weights is slow to start, and the ``cpu`` preset has to train many
 depth models, so its configuration is chosen from this measurement: each configuration below
-trains the Monodepth2-style model (``depthcast.experiments.ch4``) for ``STEPS`` steps and logs
+trains the Monodepth2-style model (``depthcast.experiments.ch4``) for ````steps`` steps (800 unless said otherwise) and logs
 AbsRel / RMSE / delta<1.25 every 100 steps (dvclive ``val/*``) on 48 frames of the *training*
 drives with their dense synthetic GT (the loss never sees depth; the test split stays unused),
 next to the same frames scored for a median-scaled constant map (each image's GT median).
@@ -26,29 +26,39 @@ from depthcast.experiments import ch4
 from depthcast.experiments.pretrain import encoder_weights_path
 
 RUNS = Path("runs/bench/ch4_convergence")
-STEPS = 800
-# name -> (height, width, encoder, lr, precision, initialisation); "crops": the encoders start from
-# `python -m depthcast pretrain` (classification of the synthetic object crops, no depth)
+BASE = dict(height=64, width=192, encoder="resnet18", lr=5e-4, precision="bf16", init="scratch", steps=800,
+            lr_decay_at=0.75)
+# name -> changes to BASE. init "crops": both encoders start from `python -m depthcast pretrain`
+# (classification of the synthetic object crops, no depth). lr_decay_at 1.0: no decay, so that
+# curves of different lengths compare step for step.
 CONFIGS = {
-    "r18_64x192_bf16_lr5e-4": (64, 192, "resnet18", 5e-4, "bf16", "scratch"),
-    "r18_64x192_bf16_lr5e-4_crops": (64, 192, "resnet18", 5e-4, "bf16", "crops"),
-    "r18_64x192_bf16_lr1e-4": (64, 192, "resnet18", 1e-4, "bf16", "scratch"),
-    "r18_64x192_fp32_lr5e-4": (64, 192, "resnet18", 5e-4, "fp32", "scratch"),
-    "r18_96x320_bf16_lr5e-4": (96, 320, "resnet18", 5e-4, "bf16", "scratch"),
+    "r18_64x192_bf16_lr5e-4": {},
+    "r18_64x192_bf16_lr5e-4_crops": dict(init="crops"),
+    # bf16's effect on accuracy: the cpu preset's run (below) in fp32, for its first 500 steps
+    "r18_64x192_fp32_lr5e-4_crops": dict(init="crops", precision="fp32", steps=500),
 }
+# The cpu preset's own training (stage train_ch4_monodepth2) logs the same validation: its curve
+# is collected too, under this name (it is not retrained here).
+CPU_PRESET_RUN = ("cpu_preset_monodepth2", Path("runs/ch4/monodepth2"))
+
+
+def settings(name: str) -> dict:
+    return {**BASE, **CONFIGS[name]}
 
 
 def configured(name: str):
-    H, W, encoder, lr, precision, init = CONFIGS[name]
+    c = settings(name)
     params = preset("cpu")
-    params = params.model_copy(update=dict(data=params.data.model_copy(update=dict(height=H, width=W))))
-    c = params.ch4
-    cfg = c.model_copy(update=dict(
-        precision=precision, model=c.model.model_copy(update=dict(
-            encoder=encoder, pose_encoder=encoder,
-            encoder_weights=str(encoder_weights_path(encoder)) if init == "crops" else None,
-            pose_weights=str(encoder_weights_path(encoder)) if init == "crops" else None)),
-        train=c.train.model_copy(update=dict(max_steps=STEPS, lr=lr, log_every=25, checkpoint_every=100))))
+    params = params.model_copy(update=dict(data=params.data.model_copy(update=dict(height=c["height"],
+                                                                                  width=c["width"]))))
+    ch = params.ch4
+    weights = str(encoder_weights_path(c["encoder"])) if c["init"] == "crops" else None
+    cfg = ch.model_copy(update=dict(
+        precision=c["precision"], lr_decay_at=c["lr_decay_at"],
+        model=ch.model.model_copy(update=dict(encoder=c["encoder"], pose_encoder=c["encoder"],
+                                              encoder_weights=weights, pose_weights=weights)),
+        train=ch.train.model_copy(update=dict(max_steps=c["steps"], lr=c["lr"], log_every=25,
+                                              checkpoint_every=100))))
     return params, cfg
 
 
@@ -59,14 +69,12 @@ def _tsv(path: Path) -> list[tuple[int, float]]:
         return [(int(r["step"]), float(r[path.stem])) for r in csv.DictReader(f, delimiter="\t")]
 
 
-def collect(name: str) -> dict | None:
-    run = RUNS / name
+def collect(name: str, run: Path | None = None, config: dict | None = None) -> dict | None:
+    run = run or RUNS / name
     if not (run / ch4.WEIGHTS_NAME).is_file():
         return None
     metrics = run / "dvclive" / "plots" / "metrics"
-    H, W, encoder, lr, precision, init = CONFIGS[name]
-    out = {"height": H, "width": W, "encoder": encoder, "lr": lr, "precision": precision, "init": init,
-           "steps": STEPS,
+    out = {**(config or settings(name)),
            "loss": _tsv(metrics / "train" / "loss.tsv"),
            "samples_per_s": _tsv(metrics / "train" / "samples_per_s.tsv")}
     for m in ("abs_rel", "rmse", "a1"):
@@ -74,6 +82,14 @@ def collect(name: str) -> dict | None:
     timing = run / "wall_seconds.txt"
     out["wall_s"] = float(timing.read_text()) if timing.is_file() else None
     return out
+
+
+def cpu_preset_settings() -> dict:
+    p = preset("cpu")
+    c = p.ch4
+    return dict(height=p.data.height, width=p.data.width, encoder=c.model.encoder, lr=c.train.lr,
+                precision=c.precision, init="crops" if c.model.encoder_weights else "scratch",
+                steps=c.train.max_steps, lr_decay_at=c.lr_decay_at)
 
 
 def run(cfg, timeit) -> dict:
@@ -91,6 +107,8 @@ def run(cfg, timeit) -> dict:
         if reference is None:
             reference = ch4.TrainValidation(params).constant_reference()
     results = {name: collect(name) for name in CONFIGS}
-    return {"steps": STEPS, "validation": "48 frames of the training drives, dense synthetic GT, Garg crop, "
+    name, run = CPU_PRESET_RUN
+    results[name] = collect(name, run, cpu_preset_settings())
+    return {"validation": "48 frames of the training drives, dense synthetic GT, Garg crop, "
                                           "median scaling",
             "constant_reference": reference, "configs": {k: v for k, v in results.items() if v is not None}}

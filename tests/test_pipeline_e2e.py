@@ -78,6 +78,14 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert set(metrics) == {"all", "static", "dynamic", "per_category_mean", "ranges", "static_share", "_meta"}
     assert metrics["static"] is not None and 0 < metrics["static_share"] < 1  # the synthetic drives have synth_gt
     assert sum(r["share"] for r in metrics["ranges"].values()) == pytest.approx(1.0)
+    # chapter 3 adapter: every system under both label sources, the table beside the thesis row, C3.7 measured
+    ch3 = json.loads((repo / "results/ch3/metrics/adapter.json").read_text())
+    assert set(ch3["night"]) == {"no_adapter", "two_phase", "end_to_end"}
+    assert all(set(v) == {"exact", "m_day"} for v in ch3["night"].values())
+    table = (repo / "results/ch3_adapter/tables/tab_results_adaptation.md").read_text()
+    assert table.count("thesis (reported)") == 1 and table.count("measured here") == 2
+    assert '"image/png"' in (repo / "results/ch3_adapter/ch3_adapter.ipynb").read_text()
+    assert json.loads((repo / "results/claims.json").read_text())["C3.7"]["verdict"] != "not measured yet"
     # the trained baseline went through the same evaluation, and its table names both sources
     baseline = json.loads((repo / "results/ch4/metrics/monodepth2.json").read_text())
     assert baseline["_meta"]["family"] == "monodepth2" and baseline["all"]["abs_rel"] > 0

@@ -63,7 +63,7 @@ def test_depth_metric_benchmark_writes_its_json(tmp_path):
     res = json.loads(out.read_text())
     assert res["machine"]["torch_threads"] >= 1
     assert res["results"]["speedup_ratio"] > 0  # the values were checked equal inside the benchmark
-    with pytest.raises(FileNotFoundError, match="known: depth_metrics"):
+    with pytest.raises(FileNotFoundError, match=r"known: .*depth_metrics"):
         bench.run("nope", cfg, out_dir=tmp_path)
 
 

@@ -348,9 +348,13 @@ _OBJECTIVE = dict(ssim_alpha=0.15, smoothness=1e-3, scales=4, min_reprojection=T
                   upsample=True)
 
 
-def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256)) -> dict:
-    return dict(encoder=encoder, encoder_weights=None, decoder_channels=list(decoder), pose_encoder=encoder,
-                pose_weights=None, min_depth=0.1, max_depth=100.0)
+# the encoder `python -m depthcast pretrain` leaves (stage pretrain_encoder): the ImageNet stand-in
+CROPS_WEIGHTS = "runs/pretrain/resnet18/model.safetensors"
+
+
+def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256), weights: str | None = None) -> dict:
+    return dict(encoder=encoder, encoder_weights=weights, decoder_channels=list(decoder), pose_encoder=encoder,
+                pose_weights=weights, min_depth=0.1, max_depth=100.0)
 
 
 def _pretrain(name: str) -> dict:
@@ -364,16 +368,20 @@ def _pretrain(name: str) -> dict:
 
 def _ch4(name: str) -> dict:
     if name == "smoke":
-        train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
+        train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
                      num_workers=0, device="cpu", deterministic=True)
-        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=0.75,
-                    augment=True)
+        return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
+                    lr_decay_at=0.75, augment=True)
     if name == "cpu":
-        train = dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=1500, checkpoint_every=250, log_every=25,
+        # chosen from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): from scratch
+        # the network stays worse than a median-scaled constant for 800 steps; the crops-pretrained
+        # encoders start better; lr 5e-4 and bf16 as the probe (bf16 about 1.9x faster here)
+        train = dict(batch_size=8, lr=5e-4, weight_decay=0.0, max_steps=1500, checkpoint_every=100, log_every=25,
                      num_workers=0, device="cpu", deterministic=True)
-        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=0.75,
-                    augment=True)
-    # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15)
+        return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
+                    lr_decay_at=0.75, augment=True)
+    # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
+    # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
     return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=15 / 40,
@@ -439,7 +447,7 @@ def preset(name: str) -> Params:
     elif name == "cpu":
         cfg = dict(
             common,
-            data=_data("data/synth", 96, 320), synth=_synth("cpu"),
+            data=_data("data/synth", 64, 192), synth=_synth("cpu"),
             train=dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=2000, checkpoint_every=200,
                        log_every=10, num_workers=0, device="cpu", deterministic=True),
             bench=dict(repeats=5, n_images=8),

@@ -65,10 +65,18 @@ def _c3_6(root: Path) -> ClaimResult:
 
 @claim("C3.7", "ch3", "The adapter improves night segmentation; end-to-end training improves it further.")
 def _c3_7(root: Path) -> ClaimResult:
-    return all_of([
-        paired_improvement(root, per_image("ch3", "night_no_adapter"), per_image("ch3", "night_two_phase"), ["miou"]),
-        paired_improvement(root, per_image("ch3", "night_two_phase"), per_image("ch3", "night_end_to_end"), ["miou"]),
-    ])
+    # per-frame mIoU on the rendered night test traversal, under both label sources: the renderer's
+    # labels (night_<system>.csv) and the thesis's protocol, M on the paired day frame (*_m_day.csv)
+    parts = []
+    for suffix, labels in (("", "renderer's labels"), ("_m_day", "labels of M on the paired day frame")):
+        night = {s: per_image("ch3", f"night_{s}{suffix}") for s in ("no_adapter", "two_phase", "end_to_end")}
+        parts += [
+            paired_improvement(root, night["no_adapter"], night["two_phase"], ["miou"],
+                               extra=f"(two-phase adapter vs none; {labels})"),
+            paired_improvement(root, night["two_phase"], night["end_to_end"], ["miou"],
+                               extra=f"(end-to-end vs two-phase; {labels})"),
+        ]
+    return all_of(parts)
 
 
 # ------------------------------------------------------------------------------------ chapter 4

@@ -147,7 +147,8 @@ def fit(
     is stepped once per step. ``on_step_end(step, loss)`` runs on every rank after each step (and
     after that step's checkpoint). ``validate(model)`` runs every ``validate_every`` steps and at
     the last one, in eval mode without gradients; its scalars join the curves as ``val/<name>``.
-    A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as a lone process or under ``torchrun`` (DDP), where
+    A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as
+    a lone process or under ``torchrun`` (DDP), where
     ``cfg.batch_size`` is the global batch. Returns the final metrics (as written to
     ``train_metrics.json``) plus ``resumed_from_step`` (0 for a fresh run).
     """
@@ -166,10 +167,7 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
          optimizer_factory, scheduler_factory, collate_fn, on_step_end, validate=None,
          validate_every: int = 0) -> dict[str, Any]:
     local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
-    if cfg.deterministic:
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # required by deterministic cuBLAS
-        torch.use_deterministic_algorithms(True)
-        torch.backends.cudnn.benchmark = False
+    set_deterministic(cfg)
     ck.seed_everything(seed + info.rank)  # ranks differ (dropout), the sampler's seed does not
 
     model.to(info.device)
@@ -187,22 +185,11 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
     loader, sampler, generator = _make_loader(dataset, info, cfg, seed, local_batch, collate_fn)
     batches_per_epoch = len(loader)
 
-    if info.is_main and step < cfg.max_steps:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        remove_stale_temporaries(run_dir)
-        for name in (METRICS_NAME, WEIGHTS_NAME):  # nothing may look finished while training runs
-            (run_dir / name).unlink(missing_ok=True)
+    start_run_dir(info, run_dir, step, cfg)
 
     def save() -> None:
-        rngs = dd.all_gather_object(ck.capture_rng())  # collective: every rank calls save()
-        if info.is_main:
-            ck.save_checkpoint(ckpt_path, {
-                "format": ck.FORMAT_VERSION, "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch,
-                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict() if scheduler is not None else None,
-                "rng": rngs, "loss": last_loss, "seed": seed, "world_size": info.world_size,
-                "global_batch_size": cfg.batch_size,
-            })
+        save_state(info, ckpt_path, step=step, epoch=epoch, batch_in_epoch=batch_in_epoch, model=model,
+                   optimizer=optimizer, scheduler=scheduler, loss=last_loss, seed=seed, cfg=cfg)
 
     curves = Curves(run_dir / "dvclive", enabled=info.is_main, total=cfg.max_steps, start_step=step,
                     resume=start_step > 0)
@@ -255,18 +242,57 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
                 if step >= cfg.max_steps:
                     break
 
-        final = {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
-        metrics = {"steps": step, "final_loss": last_loss, "weights_sha256": ck.state_dict_sha256(final),
-                   "world_size": info.world_size, "global_batch_size": cfg.batch_size, "seed": seed}
-        if info.is_main:
-            from safetensors.torch import save as st_save
-
-            atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata={"step": str(step)})))
-            atomic_write_json(run_dir / METRICS_NAME, metrics, sort_keys=True)
+        metrics = write_final(info, run_dir, model, step=step, loss=last_loss, seed=seed, cfg=cfg)
     finally:
         curves.close()
     dd.barrier()  # when fit returns on any rank, rank 0's files are complete
     return {**metrics, "resumed_from_step": start_step}
+
+
+# ---- pieces shared with training/adversarial.py (the multi-optimiser loop) ----------------------
+
+def set_deterministic(cfg: TrainConfig) -> None:
+    if cfg.deterministic:
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # required by deterministic cuBLAS
+        torch.use_deterministic_algorithms(True)
+        torch.backends.cudnn.benchmark = False
+
+
+def start_run_dir(info: dd.DistInfo, run_dir: Path, step: int, cfg: TrainConfig) -> None:
+    """Rank 0 prepares ``run_dir``; nothing may look finished while training runs."""
+    if info.is_main and step < cfg.max_steps:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(run_dir)
+        for name in (METRICS_NAME, WEIGHTS_NAME):
+            (run_dir / name).unlink(missing_ok=True)
+
+
+def save_state(info: dd.DistInfo, path: Path, *, step: int, epoch: int, batch_in_epoch: int, model, optimizer,
+               scheduler, loss: float, seed: int, cfg: TrainConfig) -> None:
+    """Write the checkpoint (collective: every rank calls it, rank 0 writes)."""
+    rngs = dd.all_gather_object(ck.capture_rng())
+    if info.is_main:
+        ck.save_checkpoint(path, {
+            "format": ck.FORMAT_VERSION, "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch,
+            "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict() if scheduler is not None else None,
+            "rng": rngs, "loss": loss, "seed": seed, "world_size": info.world_size,
+            "global_batch_size": cfg.batch_size,
+        })
+
+
+def write_final(info: dd.DistInfo, run_dir: Path, model: nn.Module, *, step: int, loss: float, seed: int,
+                cfg: TrainConfig) -> dict[str, Any]:
+    """The final weights and ``train_metrics.json`` (rank 0), written last; returns the metrics."""
+    final = {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
+    metrics = {"steps": step, "final_loss": loss, "weights_sha256": ck.state_dict_sha256(final),
+               "world_size": info.world_size, "global_batch_size": cfg.batch_size, "seed": seed}
+    if info.is_main:
+        from safetensors.torch import save as st_save
+
+        atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata={"step": str(step)})))
+        atomic_write_json(run_dir / METRICS_NAME, metrics, sort_keys=True)
+    return metrics
 
 
 def _mean_logs(logs: Mapping[str, Any], device: torch.device) -> dict[str, float]:
