@@ -331,7 +331,7 @@ stages:
       - src/depthcast/metrics/depth.py
       - src/depthcast/training
       - data/synth/kitti
-      - runs/pretrain
+      - runs/pretrain/resnet18/model.safetensors  # the weights only (the run's curves carry timings)
     params:
       - seed
       - data.kitti_root

@@ -181,7 +181,7 @@ ch4:
     batch_size: 8
     lr: 0.0005
     weight_decay: 0.0
-    max_steps: 1500
+    max_steps: 800
     checkpoint_every: 100
     log_every: 25
     num_workers: 0

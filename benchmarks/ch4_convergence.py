@@ -34,11 +34,15 @@ BASE = dict(height=64, width=192, encoder="resnet18", lr=5e-4, precision="bf16",
 CONFIGS = {
     "r18_64x192_bf16_lr5e-4": {},
     "r18_64x192_bf16_lr5e-4_crops": dict(init="crops"),
-    # bf16's effect on accuracy: the cpu preset's run (below) in fp32, for its first 500 steps
+    # the same, trained on to 1500 steps (lr decay at 1125): does longer help?
+    "r18_64x192_bf16_lr5e-4_crops_1500": dict(init="crops", steps=1500),
+    # bf16's effect on accuracy: r18_64x192_bf16_lr5e-4_crops in fp32, 500 steps; the two share
+    # their schedule up to step 375 (where this one's lr decays), so compare at steps 100-300
     "r18_64x192_fp32_lr5e-4_crops": dict(init="crops", precision="fp32", steps=500),
 }
 # The cpu preset's own training (stage train_ch4_monodepth2) logs the same validation: its curve
-# is collected too, under this name (it is not retrained here).
+# is collected too, under this name (it is not retrained here). Today it is the configuration
+# r18_64x192_bf16_lr5e-4_crops.
 CPU_PRESET_RUN = ("cpu_preset_monodepth2", Path("runs/ch4/monodepth2"))
 
 
@@ -94,7 +98,6 @@ def cpu_preset_settings() -> dict:
 
 def run(cfg, timeit) -> dict:
     only = os.environ.get("DEPTHCAST_CONVERGENCE_ONLY")
-    reference = None
     for name in CONFIGS:
         if only and name != only:
             continue
@@ -104,8 +107,8 @@ def run(cfg, timeit) -> dict:
             start = time.perf_counter()
             ch4.train(params, cfg=c, run_dir=run_dir, validate_every=100)
             (run_dir / "wall_seconds.txt").write_text(f"{time.perf_counter() - start:.1f}\n")
-        if reference is None:
-            reference = ch4.TrainValidation(params).constant_reference()
+    # the constant on the same frames (the GT does not depend on the network's input size)
+    reference = ch4.TrainValidation(configured(next(iter(CONFIGS)))[0]).constant_reference()
     results = {name: collect(name) for name in CONFIGS}
     name, run = CPU_PRESET_RUN
     results[name] = collect(name, run, cpu_preset_settings())

@@ -16,6 +16,8 @@ waste buys. Both compute the same loss (checked here on the first batch, in eval
 
 from __future__ import annotations
 
+import statistics
+
 import torch
 import torch.nn.functional as F
 
@@ -97,51 +99,62 @@ def reference_loss(model, batch, options: ObjectiveOptions):
 def run(cfg, timeit) -> dict:
     params = preset("cpu")
     ch = params.ch4
+    # speed does not depend on the initial weights: no pre-trained file needed to run this
+    ch = ch.model_copy(update=dict(model=ch.model.model_copy(update=dict(encoder_weights=None, pose_weights=None))))
     options = ObjectiveOptions.from_config(ch.loss)
     B = ch.train.batch_size
     results = {"batch_size": B, "encoder": ch.model.encoder, "steps": {}, "inference": {}}
     sizes = {"cpu_preset": (params.data.height, params.data.width), "thesis_192x640": (192, 640)}
     for size_name, (H, W) in sizes.items():
         batch = _batch(B, H, W)
+        steps = {}
         for precision in ("fp32", "bf16"):
             torch.manual_seed(0)
             model = ch4.build_model(ch)
             opt = torch.optim.Adam(model.parameters(), lr=1e-4)
             loss_fn = ch4.make_loss_fn(ch4.CH4, options, precision)
 
-            def step():
+            def step(model=model, opt=opt, loss_fn=loss_fn):
                 loss, _ = loss_fn(model, batch)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
 
-            t = timeit(step)
-            results["steps"][f"{size_name}/{precision}"] = {**t, "samples_per_s": B / t["median_s"]}
+            steps[precision] = step
         # the reference organisation, fp32, same initial weights
         torch.manual_seed(0)
-        model = ch4.build_model(ch)
-        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        ref_model = ch4.build_model(ch)
+        ref_opt = torch.optim.Adam(ref_model.parameters(), lr=1e-4)
         # Same loss, checked in eval mode: in training mode our pose network sees both pairs as one
         # batch, so its batch-norm statistics (not the computation) differ from one call per pair.
         # Up to 1e-3 relative: with the near-identity poses of an untrained network, warped and
         # unwarped errors tie on many pixels and float round-off (~1e-5) flips their auto-mask.
-        model.eval()
+        ref_model.eval()
         with torch.no_grad():
-            ours = float(ch4.make_loss_fn(ch4.CH4, options, "fp32")(model, batch)[0])
-            ref = float(reference_loss(model, batch, options))
-        model.train()
+            ours = float(ch4.make_loss_fn(ch4.CH4, options, "fp32")(ref_model, batch)[0])
+            ref = float(reference_loss(ref_model, batch, options))
+        ref_model.train()
 
         def ref_step():
-            loss = reference_loss(model, batch, options)
-            opt.zero_grad(set_to_none=True)
+            loss = reference_loss(ref_model, batch, options)
+            ref_opt.zero_grad(set_to_none=True)
             loss.backward()
-            opt.step()
+            ref_opt.step()
 
-        t = timeit(ref_step)
-        ratio = results["steps"][f"{size_name}/fp32"]["samples_per_s"] / (B / t["median_s"])
-        results["steps"][f"{size_name}/reference_design_fp32"] = {
-            **t, "samples_per_s": B / t["median_s"], "same_loss": abs(ours - ref) < 1e-3 * max(abs(ref), 1e-8),
-            "loss_ours": ours, "loss_reference": ref, "speedup_ours_over_reference": ratio}
+        # ours and the reference in turn (A B A B), so that a change of load hits both alike
+        times = {"fp32": [], "reference_design_fp32": []}
+        for _ in range(2):
+            times["fp32"].append(timeit(steps["fp32"]))
+            times["reference_design_fp32"].append(timeit(ref_step))
+        bf16 = timeit(steps["bf16"])
+        for name, runs in times.items():
+            median = statistics.median(t["median_s"] for t in runs)
+            results["steps"][f"{size_name}/{name}"] = {"median_s": median, "samples_per_s": B / median,
+                                                       "rounds": [t["median_s"] for t in runs]}
+        results["steps"][f"{size_name}/bf16"] = {**bf16, "samples_per_s": B / bf16["median_s"]}
+        entry = results["steps"][f"{size_name}/reference_design_fp32"]
+        entry.update(same_loss=abs(ours - ref) < 1e-3 * max(abs(ref), 1e-8), loss_ours=ours, loss_reference=ref,
+                     speedup_ours_over_reference=entry["median_s"] / results["steps"][f"{size_name}/fp32"]["median_s"])
     # depth-network inference at the thesis's size, batch 1
     torch.manual_seed(0)
     model = ch4.build_model(ch).eval()

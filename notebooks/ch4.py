@@ -48,7 +48,9 @@ RESULTS = Path("results")
 COLS = [m.name for m in METRICS]
 LABELS = {m.name: m.label for m in METRICS}
 # the baseline and the two trivial references, as named by their evaluation stages
-MODELS = {"monodepth2": "Monodepth2-style (measured, from scratch)",
+INIT = ("encoders pre-trained on the synthetic crops" if params.ch4.model.encoder_weights
+        else "encoders from scratch")
+MODELS = {"monodepth2": f"Monodepth2-style ({INIT})",
           "train_mean_scaled": "train-set mean, median-scaled (= per-image GT median)",
           "train_mean": "train-set mean (metric, no scaling)"}
 metrics = {m: json.loads((RESULTS / CHAPTER / "metrics" / f"{m}.json").read_text()) for m in MODELS}

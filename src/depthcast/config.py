@@ -373,10 +373,10 @@ def _ch4(name: str) -> dict:
         return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
                     lr_decay_at=0.75, augment=True)
     if name == "cpu":
-        # chosen from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): from scratch
-        # the network stays worse than a median-scaled constant for 800 steps; the crops-pretrained
-        # encoders start better; lr 5e-4 and bf16 as the probe (bf16 about 1.9x faster here)
-        train = dict(batch_size=8, lr=5e-4, weight_decay=0.0, max_steps=1500, checkpoint_every=100, log_every=25,
+        # from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): no measured setting
+        # beats a median-scaled constant yet; crops-pretrained encoders start better than scratch,
+        # bf16 tracks fp32, and training on to 1500 steps made AbsRel worse, so 800 steps it is
+        train = dict(batch_size=8, lr=5e-4, weight_decay=0.0, max_steps=800, checkpoint_every=100, log_every=25,
                      num_workers=0, device="cpu", deterministic=True)
         return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
                     lr_decay_at=0.75, augment=True)
