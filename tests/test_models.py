@@ -67,7 +67,10 @@ def tiny_kitti_params(tmp_path_factory):
     render_kitti(SynthKittiConfig(height=48, width=160, train_drives=1, test_drives=1, frames=16, test_every=4,
                                   stop_drives=0), root, seed=5, workers=1)
     p = preset("smoke")
-    return p.model_copy(update=dict(data=p.data.model_copy(update=dict(kitti_root=str(root)))))
+    # from scratch: the smoke preset names the pre-training stage's weights, which no test has made
+    ch4 = p.ch4.model_copy(update=dict(model=p.ch4.model.model_copy(update=dict(encoder_weights=None,
+                                                                                pose_weights=None))))
+    return p.model_copy(update=dict(data=p.data.model_copy(update=dict(kitti_root=str(root))), ch4=ch4))
 
 
 def test_baseline_trains_and_loads_for_evaluation(tiny_kitti_params, tmp_path):
