@@ -208,6 +208,7 @@ stages:
     deps:
       - src/depthcast/evaluation/references.py
       - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/data/kitti_frames.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_raw.py

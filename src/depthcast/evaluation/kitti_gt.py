@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from depthcast.data.formats import kitti_raw
-
-TEST_SPLIT = Path("splits/eigen/test_files.txt")
-TRAIN_SPLIT = Path("splits/eigen_zhou/train_files.txt")
+from depthcast.data.kitti_frames import TEST_SPLIT, TRAIN_SPLIT  # noqa: F401  (re-exported: one home)
 
 
 def ground_truth(drive: kitti_raw.KittiRawDrive, frame: int, cam: int, kind: str) -> np.ndarray:
