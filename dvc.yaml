@@ -181,6 +181,18 @@ stages:
       - results/ch3/per_image/night_no_adapter_m_day.csv
       - results/ch3/per_image/night_two_phase_m_day.csv
       - results/ch3/per_image/night_end_to_end_m_day.csv
+      # chapter 3 a contrario cGAN (C3.1-C3.6)
+      - results/ch3/per_image/conditionality_baseline.csv
+      - results/ch3/per_image/conditionality_acontrario.csv
+      - results/ch3/per_seed/depth_pix2pix.csv
+      - results/ch3/per_seed/depth_pix2pix_acontrario.csv
+      - results/ch3/per_image/label2image_baseline.csv
+      - results/ch3/per_image/label2image_acontrario.csv
+      - results/ch3/per_image/single_label_baseline.csv
+      - results/ch3/per_image/single_label_acontrario.csv
+      - results/ch3/metrics/single_label.json
+      - results/ch3/per_image/image2label_baseline.csv
+      - results/ch3/per_image/image2label_acontrario.csv
     outs:
       - results/claims.json:
           cache: false
@@ -569,4 +581,263 @@ stages:
       - results/ch3_adapter/tables:
           cache: false
       - results/ch3_adapter/figures:
+          cache: false
+
+  # Chapter 3, "Image-to-X with conditional GANs": the a contrario cGAN
+  # (depthcast.experiments.ch3, loss in depthcast.losses.acontrario). Each stage trains a
+  # baseline and its a contrario twin (same seed, networks, losses, steps; only D's loss differs)
+  # and writes results/ch3/{metrics,per_image,per_seed,samples}; run dirs in runs/ch3/<stage>.
+  ch3_depth:
+    cmd: python -m depthcast ch3 depth
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/depth.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/data/formats/nyu_v2.py
+      - src/depthcast/training
+      - data/synth/nyu_v2
+    params:
+      - data.nyu_v2_root
+      - ch3.seed
+      - ch3.gan
+      - ch3.depth
+    metrics:
+      - results/ch3/metrics/depth.json:
+          cache: false
+    outs:
+      - runs/ch3/depth
+      - results/ch3/per_seed/depth_pix2pix.csv:
+          cache: false
+      - results/ch3/per_seed/depth_pix2pix_acontrario.csv:
+          cache: false
+      - results/ch3/per_image/depth_pix2pix.csv:
+          cache: false
+      - results/ch3/per_image/depth_pix2pix_acontrario.csv:
+          cache: false
+      - results/ch3/samples/depth.npz:
+          cache: false
+
+  ch3_segmenter:
+    cmd: python -m depthcast ch3 segmenter
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/segmenter.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/training
+      - data/synth/cityscapes
+    params:
+      - data.cityscapes_root
+      - ch3.seed
+      - ch3.city_height
+      - ch3.city_width
+      - ch3.segmenter
+    outs:
+      - runs/ch3/segmenter
+
+  ch3_label2image:
+    cmd: python -m depthcast ch3 label2image
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/segmenter.py
+      - src/depthcast/experiments/ch3/label2image.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/training
+      - data/synth/cityscapes
+      - runs/ch3/segmenter
+    params:
+      - data.cityscapes_root
+      - ch3.seed
+      - ch3.city_height
+      - ch3.city_width
+      - ch3.gan
+      - ch3.segmenter
+      - ch3.label2image
+    metrics:
+      - results/ch3/metrics/label2image.json:
+          cache: false
+      - results/ch3/metrics/conditionality.json:
+          cache: false
+    outs:
+      - runs/ch3/label2image
+      - results/ch3/per_image/label2image_baseline.csv:
+          cache: false
+      - results/ch3/per_image/label2image_acontrario.csv:
+          cache: false
+      - results/ch3/per_image/conditionality_baseline.csv:
+          cache: false
+      - results/ch3/per_image/conditionality_acontrario.csv:
+          cache: false
+      - results/ch3/samples/label2image.npz:
+          cache: false
+
+  ch3_high_resolution:
+    cmd: python -m depthcast ch3 high_resolution
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/segmenter.py
+      - src/depthcast/experiments/ch3/high_resolution.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
+      - src/depthcast/models/spade.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/training
+      - data/synth/cityscapes
+      - runs/ch3/segmenter
+    params:
+      - data.cityscapes_root
+      - ch3.seed
+      - ch3.city_height
+      - ch3.city_width
+      - ch3.gan
+      - ch3.segmenter
+      - ch3.high_resolution
+    metrics:
+      - results/ch3/metrics/high_resolution.json:
+          cache: false
+    outs:
+      - runs/ch3/high_resolution
+      - results/ch3/samples/high_resolution.npz:
+          cache: false
+
+  ch3_image2label:
+    cmd: python -m depthcast ch3 image2label
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/image2label.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/training
+      - data/synth/cityscapes
+    params:
+      - data.cityscapes_root
+      - ch3.seed
+      - ch3.city_height
+      - ch3.city_width
+      - ch3.gan
+      - ch3.image2label
+    metrics:
+      - results/ch3/metrics/image2label.json:
+          cache: false
+    outs:
+      - runs/ch3/image2label
+      - results/ch3/per_image/image2label_baseline.csv:
+          cache: false
+      - results/ch3/per_image/image2label_acontrario.csv:
+          cache: false
+      - results/ch3/samples/image2label.npz:
+          cache: false
+
+  ch3_classifier:
+    cmd: python -m depthcast ch3 classifier
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/single_label.py
+      - src/depthcast/models/biggan.py
+      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/training
+      - data/synth/cifar10
+    params:
+      - data.cifar10_root
+      - ch3.seed
+      - ch3.classifier
+    outs:
+      - runs/ch3/classifier
+
+  ch3_single_label:
+    cmd: python -m depthcast ch3 single_label
+    deps:
+      - src/depthcast/experiments/ch3/common.py
+      - src/depthcast/experiments/ch3/single_label.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/models/biggan.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/training
+      - data/synth/cifar10
+      - runs/ch3/classifier
+    params:
+      - data.cifar10_root
+      - ch3.seed
+      - ch3.gan
+      - ch3.classifier
+      - ch3.single_label
+    metrics:
+      - results/ch3/metrics/single_label.json:
+          cache: false
+    outs:
+      - runs/ch3/single_label
+      - results/ch3/per_image/single_label_baseline.csv:
+          cache: false
+      - results/ch3/per_image/single_label_acontrario.csv:
+          cache: false
+      - results/ch3/samples/single_label.npz:
+          cache: false
+
+  notebook_ch3:
+    cmd: python -m depthcast notebook ch3
+    deps:
+      - notebooks/ch3.py
+      - data/reference/ch3/tab_Depth_stat.csv
+      - data/reference/ch3/tab_high_resolution.csv
+      - data/reference/ch3/tab_biggan_table.csv
+      - data/reference/ch3/tab_seg_table.csv
+      - data/reference/ch3/fig_dist.csv
+      - data/reference/ch3/fig_collapse.csv
+      - data/reference/ch3/fig_mIoU.csv
+      - results/ch3/metrics/depth.json
+      - results/ch3/metrics/label2image.json
+      - results/ch3/metrics/conditionality.json
+      - results/ch3/metrics/high_resolution.json
+      - results/ch3/metrics/image2label.json
+      - results/ch3/metrics/single_label.json
+      - results/ch3/per_seed/depth_pix2pix.csv
+      - results/ch3/per_seed/depth_pix2pix_acontrario.csv
+      - results/ch3/per_image/label2image_baseline.csv
+      - results/ch3/per_image/label2image_acontrario.csv
+      - results/ch3/per_image/conditionality_baseline.csv
+      - results/ch3/per_image/conditionality_acontrario.csv
+      - results/ch3/per_image/image2label_baseline.csv
+      - results/ch3/per_image/image2label_acontrario.csv
+      - results/ch3/per_image/single_label_baseline.csv
+      - results/ch3/per_image/single_label_acontrario.csv
+      - results/ch3/samples/depth.npz
+      - results/ch3/samples/label2image.npz
+      - results/ch3/samples/high_resolution.npz
+      - results/ch3/samples/image2label.npz
+      - results/ch3/samples/single_label.npz
+      - runs/ch3/label2image
+      - src/depthcast/claims
+      - src/depthcast/report
+    params:
+      - ch3
+    outs:
+      - results/ch3/ch3.ipynb:
+          cache: false
+      - results/ch3/ch3.html:
+          cache: false
+      - results/ch3/tables:
+          cache: false
+      - results/ch3/figures:
           cache: false

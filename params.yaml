@@ -143,6 +143,158 @@ ch3_adapter:
       num_workers: 0
       device: cpu
       deterministic: true
+ch3:
+  seed: 0
+  city_height: 32
+  city_width: 64
+  gan:
+    beta1: 0.5
+    decay_from: 0.5
+    jitter: 1.1171875
+    d_norm: instance
+    dropout: 0.5
+  depth:
+    height: 48
+    width: 64
+    max_depth: 10.0
+    min_depth: 0.001
+    seeds: 6
+    ngf: 8
+    ndf: 8
+    n_blocks: 2
+    d_layers: 3
+    l1: 100.0
+    gan_loss: bce
+    eval_every: 25
+    ndb_bins: 20
+    ndb_patch: 16
+    train:
+      batch_size: 8
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 150
+      checkpoint_every: 150
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  segmenter:
+    encoder: resnet18
+    encoder_width: 16
+    aspp_channels: 48
+    aspp_rates:
+    - 1
+    - 2
+    low_level_channels: 16
+    decoder_channels: 48
+    output_stride: 8
+    train:
+      batch_size: 8
+      lr: 0.001
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 300
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  label2image:
+    ngf: 16
+    ndf: 16
+    num_downs: 5
+    d_layers: 3
+    l1: 100.0
+    gan_loss: bce
+    eval_every: 50
+    strategies:
+    - strategy2
+    - strategy3
+    lengths:
+    - 0.5
+    - 1.0
+    optimal_steps: 150
+    optimal_lr: 0.0002
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 300
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  high_resolution:
+    architectures:
+    - pix2pixhd
+    - spade
+    - cc_fpse
+    ngf: 12
+    ndf: 12
+    n_blocks: 2
+    n_up: 4
+    num_d: 2
+    d_layers: 2
+    feature_matching: 10.0
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 150
+      checkpoint_every: 150
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  image2label:
+    ngf: 16
+    ndf: 16
+    num_downs: 5
+    d_layers: 3
+    l1: 100.0
+    gan_loss: bce
+    eval_every: 50
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 300
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  classifier:
+    width: 16
+    train:
+      batch_size: 64
+      lr: 0.001
+      weight_decay: 0.0
+      max_steps: 300
+      checkpoint_every: 300
+      log_every: 25
+      num_workers: 0
+      device: cpu
+      deterministic: true
+  single_label:
+    size: 16
+    z_dim: 30
+    g_ch: 16
+    d_ch: 16
+    embed_dim: 16
+    n_blocks: 2
+    d_steps: 1
+    n_per_class: 100
+    train:
+      batch_size: 16
+      lr: 0.0004
+      weight_decay: 0.0
+      max_steps: 600
+      checkpoint_every: 600
+      log_every: 25
+      num_workers: 0
+      device: cpu
+      deterministic: true
 pretrain:
   encoder: resnet18
   size: 32
@@ -179,7 +331,7 @@ ch4:
     upsample: true
   train:
     batch_size: 8
-    lr: 0.0005
+    lr: 0.0001
     weight_decay: 0.0
     max_steps: 800
     checkpoint_every: 100
@@ -190,6 +342,7 @@ ch4:
   precision: bf16
   lr_decay_at: 0.75
   augment: true
+  automask_warmup: 100
 bench:
   repeats: 5
   n_images: 8

@@ -1,8 +1,8 @@
-"""How fast the chapter-4 baseline converges from scratch: AbsRel against training steps.
+"""How fast the chapter-4 baseline converges: AbsRel against training steps.
 
 Self-supervision from random weights is slow to start, and the ``cpu`` preset has to train many
 depth models, so its configuration is chosen from this measurement: each configuration below
-trains the Monodepth2-style model (``depthcast.experiments.ch4``) for ````steps`` steps (800 unless said otherwise) and logs
+trains the Monodepth2-style model (``depthcast.experiments.ch4``) for ``steps`` steps (800 unless said otherwise) and logs
 AbsRel / RMSE / delta<1.25 every 100 steps (dvclive ``val/*``) on 48 frames of the *training*
 drives with their dense synthetic GT (the loss never sees depth; the test split stays unused),
 next to the same frames scored for a median-scaled constant map (each image's GT median).
@@ -26,23 +26,19 @@ from depthcast.experiments import ch4
 from depthcast.experiments.pretrain import encoder_weights_path
 
 RUNS = Path("runs/bench/ch4_convergence")
-BASE = dict(height=64, width=192, encoder="resnet18", lr=5e-4, precision="bf16", init="scratch", steps=800,
-            lr_decay_at=0.75)
-# name -> changes to BASE. init "crops": both encoders start from `python -m depthcast pretrain`
-# (classification of the synthetic object crops, no depth). lr_decay_at 1.0: no decay, so that
-# curves of different lengths compare step for step.
+BASE = dict(height=64, width=192, encoder="resnet18", lr=1e-4, precision="bf16", init="crops", steps=800,
+            lr_decay_at=0.75, automask_warmup=100)
+# name -> changes to BASE (the cpu preset's configuration). init "crops": both encoders start from
+# `python -m depthcast pretrain` (classification of the synthetic object crops, no depth).
 CONFIGS = {
-    "r18_64x192_bf16_lr5e-4": {},
-    "r18_64x192_bf16_lr5e-4_crops": dict(init="crops"),
-    # the same, trained on to 1500 steps (lr decay at 1125): does longer help?
-    "r18_64x192_bf16_lr5e-4_crops_1500": dict(init="crops", steps=1500),
-    # bf16's effect on accuracy: r18_64x192_bf16_lr5e-4_crops in fp32, 500 steps; the two share
-    # their schedule up to step 375 (where this one's lr decays), so compare at steps 100-300
-    "r18_64x192_fp32_lr5e-4_crops": dict(init="crops", precision="fp32", steps=500),
+    # the auto-mask from step 0 (the thesis's objective throughout): the pose network settles on a
+    # wrong motion and the depth on a template (experiments/ch4.make_loss_fn)
+    "r18_64x192_bf16_lr1e-4_crops_nowarmup_400": dict(automask_warmup=0, steps=400),
+    # a faster learning rate (5e-4 saturated every depth sigmoid within 30 warm-up steps)
+    "r18_64x192_bf16_lr2e-4_crops": dict(lr=2e-4),
 }
 # The cpu preset's own training (stage train_ch4_monodepth2) logs the same validation: its curve
-# is collected too, under this name (it is not retrained here). Today it is the configuration
-# r18_64x192_bf16_lr5e-4_crops.
+# is collected too, under this name (it is not retrained here): BASE today.
 CPU_PRESET_RUN = ("cpu_preset_monodepth2", Path("runs/ch4/monodepth2"))
 
 
@@ -58,7 +54,7 @@ def configured(name: str):
     ch = params.ch4
     weights = str(encoder_weights_path(c["encoder"])) if c["init"] == "crops" else None
     cfg = ch.model_copy(update=dict(
-        precision=c["precision"], lr_decay_at=c["lr_decay_at"],
+        precision=c["precision"], lr_decay_at=c["lr_decay_at"], automask_warmup=c["automask_warmup"],
         model=ch.model.model_copy(update=dict(encoder=c["encoder"], pose_encoder=c["encoder"],
                                               encoder_weights=weights, pose_weights=weights)),
         train=ch.train.model_copy(update=dict(max_steps=c["steps"], lr=c["lr"], log_every=25,
@@ -93,7 +89,7 @@ def cpu_preset_settings() -> dict:
     c = p.ch4
     return dict(height=p.data.height, width=p.data.width, encoder=c.model.encoder, lr=c.train.lr,
                 precision=c.precision, init="crops" if c.model.encoder_weights else "scratch",
-                steps=c.train.max_steps, lr_decay_at=c.lr_decay_at)
+                steps=c.train.max_steps, lr_decay_at=c.lr_decay_at, automask_warmup=c.automask_warmup)
 
 
 def run(cfg, timeit) -> dict:

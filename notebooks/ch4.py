@@ -77,7 +77,8 @@ display(Markdown(
     f"SSIM/L1 α={p4.loss.ssim_alpha}, smoothness {p4.loss.smoothness:g}, {p4.loss.scales} scales "
     f"({'upsampled to full resolution' if p4.loss.upsample else 'at their own resolution'}), "
     f"{'minimum' if p4.loss.min_reprojection else 'mean'} reprojection over the sources t−1, t+1, auto-mask "
-    f"{'on' if p4.loss.automask else 'off'}. Depth D = 1/(aσ+b) in [{p4.model.min_depth}, {p4.model.max_depth}]. "
+    f"{'on' if p4.loss.automask else 'off'}"
+    f"{f' after {p4.automask_warmup} warm-up steps without it' if p4.loss.automask and p4.automask_warmup else ''}. Depth D = 1/(aσ+b) in [{p4.model.min_depth}, {p4.model.max_depth}]. "
     f"Evaluation: {metrics['monodepth2']['_meta']['gt']} GT, crop {params.eval.crop}, "
     f"{metrics['monodepth2']['_meta']['n_images']} test images."))
 
@@ -204,7 +205,8 @@ else:
         rate = np.median([v for _, v in run["samples_per_s"]]) if run["samples_per_s"] else np.nan
         first = next((s for s, v in run["val_abs_rel"] if v < conv["constant_reference"]["abs_rel"]), None)
         rows.append({"configuration": name, "input": f"{run['width']}x{run['height']}", "lr": run["lr"],
-                     "precision": run["precision"], "AbsRel @ last step": values[-1] if values else np.nan,
+                     "precision": run["precision"], "init": run["init"],
+                     "warm-up steps without auto-mask": run.get("automask_warmup", 0), "AbsRel @ last step": values[-1] if values else np.nan,
                      "best AbsRel": min(values) if values else np.nan,
                      "first step below the constant": first, "samples/s (during the run)": rate})
     ax.axhline(conv["constant_reference"]["abs_rel"], color="0.3", ls="--", label="median-scaled constant")

@@ -334,6 +334,33 @@ def test_a_reference_fitted_under_other_params_is_refused(smoke_root, tmp_path):
         references.load_train_mean(tmp_path, _params(smoke_root, gt="improved"))
 
 
+def test_fill_nearest_copies_the_nearest_point():
+    sparse = np.zeros((3, 5), np.float32)
+    sparse[0, 0], sparse[2, 3] = 4.0, 9.0  # 4r + 6c = 13 has no integer solution: no ties
+    r, c = np.mgrid[:3, :5]
+    want = np.where(r**2 + c**2 < (r - 2) ** 2 + (c - 3) ** 2, 4.0, 9.0)
+    assert np.array_equal(references.fill_nearest(sparse), want)
+    with pytest.raises(Exception, match="no point"):
+        references.fill_nearest(np.zeros((2, 2), np.float32))
+
+
+def test_copy_last_scan_forecasts_with_the_scan_of_n_frames_before(smoke_root, tmp_path):
+    params = _params(smoke_root)
+    references.fit_reference("copy_last_scan_0.5s", params, tmp_path, progress=False)
+    model = registry.load_depth_model("copy_last_scan_0.5s", tmp_path, params)
+    assert model.median_scaling is False
+    folder, frame, cam = next(e for e in _test_entries(smoke_root) if e[1] >= 5)
+    entry = kitti_raw.SplitEntry(folder=folder, frame=frame, side="l" if cam == 2 else "r")
+    pred = model.predict(torch.zeros(1, 1, 3, 8, 8), entries=[entry])[0, 0].numpy()
+    past = _lidar(smoke_root, folder, frame - 5, cam)
+    assert pred.shape == past.shape and (pred > 0).all()
+    assert np.allclose(pred[past > 0], past[past > 0])  # the old scan, copied where it has points
+    assert not np.allclose(pred[past > 0], _lidar(smoke_root, folder, frame, cam)[past > 0], atol=0.5)
+    early = kitti_raw.SplitEntry(folder=folder, frame=2, side=entry.side)
+    with pytest.raises(Exception, match="no scan 5 frames earlier"):
+        model.predict(torch.zeros(1, 1, 3, 8, 8), entries=[early])
+
+
 # --------------------------------------------------------------------- (e) no synth_gt: nulls
 
 def test_without_synth_gt_motion_subsets_are_null_with_a_note(smoke_root, tmp_path, families, monkeypatch, capsys):

@@ -121,7 +121,7 @@ def test_auto_mask_drops_a_static_camera():
 
 @pytest.mark.parametrize("seed", [0, 2])
 def test_gt_depth_and_poses_give_a_near_zero_photometric_loss_on_the_synthetic_world(seed):
-    world = W.generate_street(seed, 22)
+    world = W.generate_street(seed, 22, style=W.Style(lead_car_probability=1.0))  # with its lead car
     _, _, visible, dynamic, (tgt, warped, rigid) = warp_previous_into(world, 21, images=True)
     pe = photometric_error(tgt, warped)
     pe_rigid = photometric_error(tgt, rigid)

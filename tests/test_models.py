@@ -112,3 +112,24 @@ def test_training_steps_lower_the_objective_on_a_fixed_batch(tiny_kitti_params, 
         losses.append(loss.item())
     assert set(logs) == {"photometric", "smoothness", "automask_kept"}
     assert min(losses[-3:]) < 0.9 * losses[0]
+
+
+def test_automask_warmup_trains_the_first_steps_unmasked(tiny_kitti_params):
+    from torch.utils.data import default_collate
+
+    from depthcast.experiments import ch4
+    from depthcast.losses.reprojection import ObjectiveOptions
+
+    p = tiny_kitti_params
+    torch.manual_seed(0)
+    model = ch4.build_model(p.ch4)
+    data = ch4.training_set(p, p.ch4)
+    batch = default_collate([data[0], data[len(data) // 2]])
+    loss_fn = ch4.make_loss_fn(ch4.CH4, ObjectiveOptions.from_config(p.ch4.loss), "fp32", automask_warmup=2)
+    kept = []
+    for step in (0, 1, 2, 7):  # fit calls at_step(steps done) before each step, resumes included
+        loss_fn.at_step(step)
+        with torch.no_grad():
+            kept.append(loss_fn(model, batch)[1]["automask_kept"].item())
+    assert kept[0] == kept[1] == 1.0  # warm-up: every pixel counts
+    assert kept[2] == kept[3] < 0.95  # then the thesis's auto-mask

@@ -86,6 +86,18 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert table.count("thesis (reported)") == 1 and table.count("measured here") == 2
     assert '"image/png"' in (repo / "results/ch3_adapter/ch3_adapter.ipynb").read_text()
     assert json.loads((repo / "results/claims.json").read_text())["C3.7"]["verdict"] != "not measured yet"
+    # chapter 3 a contrario cGAN: the conditionality test of both models, tables beside the thesis, C3.1-C3.6 measured
+    cond = json.loads((repo / "results/ch3/metrics/conditionality.json").read_text())
+    assert set(cond["models"]) == {"baseline", "strategy1"}
+    for model in cond["models"].values():
+        assert 0 <= model["lengths"][-1]["optimal"]["share_real_acontrario_rejected"] <= 1
+    for tab, thesis_rows in (("tab_Depth_stat", 2), ("tab_high_resolution", 6), ("tab_biggan_table", 2),
+                             ("tab_seg_table", 2)):
+        md = (repo / "results/ch3/tables" / f"{tab}.md").read_text()
+        assert md.count("thesis (reported)") == thesis_rows and "measured here" in md, tab
+    assert '"image/png"' in (repo / "results/ch3/ch3.ipynb").read_text()
+    ledger = json.loads((repo / "results/claims.json").read_text())
+    assert all(ledger[f"C3.{i}"]["verdict"] != "not measured yet" for i in range(1, 7))
     # the trained baseline went through the same evaluation, and its table names both sources
     baseline = json.loads((repo / "results/ch4/metrics/monodepth2.json").read_text())
     assert baseline["_meta"]["family"] == "monodepth2" and baseline["all"]["abs_rel"] > 0

@@ -139,7 +139,7 @@ PHOTOMETRIC_BAR = 0.01
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_gt_warp_reconstructs_the_next_frame(seed):
-    world = W.generate_street(seed, 22)
+    world = W.generate_street(seed, 22, style=W.Style(lead_car_probability=1.0))  # with its lead car
     err, err_rigid, visible, dynamic = warp_previous_into(world, 21)
     assert visible.float().mean() > 0.6
     assert err[visible].mean() < PHOTOMETRIC_BAR

@@ -25,6 +25,7 @@ from depthcast.training import (
     CheckpointError,
     NonFiniteLossError,
     capture_rng,
+    fit,
     load_checkpoint,
     local_batch_size,
     restore_rng,
@@ -262,3 +263,20 @@ def test_resume_refuses_another_seed_or_batch_size(tmp_path):
         toy.main(["--run-dir", run, "--max-steps", "8", "--seed", "1"])
     with pytest.raises(ConfigError, match=r"^batch_size: 4 differs from 8"):
         toy.main(["--run-dir", run, "--max-steps", "8", "--batch-size", "4"])
+
+
+def test_on_step_start_gets_the_steps_done_also_after_a_resume(tmp_path):
+    from depthcast.config import TrainConfig
+
+    def loss_fn(model, batch):
+        x, y = batch
+        return ((model(x) - y) ** 2).mean(), {}
+
+    seen: list[int] = []
+    for max_steps in (3, 5):  # the second call resumes from the first's final checkpoint
+        cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=max_steps, checkpoint_every=1,
+                          log_every=1, num_workers=0, device="cpu", deterministic=True)
+        torch.manual_seed(0)
+        fit(toy.build_model(0.0), loss_fn, toy.ToyDataset(), cfg, tmp_path / "run", seed=0,
+            on_step_start=seen.append)
+    assert seen == [0, 1, 2, 3, 4]

@@ -138,6 +138,19 @@ def _ch3_adapter(args) -> int:
     return 0
 
 
+# ---- chapter 3: the a contrario cGAN (depthcast.experiments.ch3) ----
+def _ch3(args) -> int:
+    from depthcast.experiments import ch3
+
+    p = load_params(args.params)
+    result = ch3.run(args.step, p)
+    if "final_loss" in result:
+        print(f"ch3 {args.step}: {result['steps']} steps, final loss {result['final_loss']:.4g}")
+    else:
+        print(f"ch3 {args.step}: wrote results/ch3 ({', '.join(sorted(result))})")
+    return 0
+
+
 def _kernel(args) -> int:
     from depthcast.report.notebooks import register_kernel
 
@@ -187,6 +200,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("ch3-adapter", _ch3_adapter, "stage: chapter 3 day→night adapter (M, CycleGAN, two-phase and "
                 "end-to-end adapters, evaluation)")
     p.add_argument("step", choices=("segmenter", "cyclegan", "two_phase", "end_to_end", "evaluate"))
+    p = command("ch3", _ch3, "stage: chapter 3 a contrario cGAN (depth, segmenter, label2image, high_resolution, "
+                "image2label, classifier, single_label)")
+    p.add_argument("step", choices=("depth", "segmenter", "label2image", "high_resolution", "image2label",
+                                    "classifier", "single_label"))
     command("kernel", _kernel, "register this interpreter as the 'depthcast' Jupyter kernel", params=False)
     return parser
 

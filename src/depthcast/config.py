@@ -224,6 +224,7 @@ class Ch4Config(Section):
     precision: Literal["fp32", "bf16"]   # bf16 autocast for the networks; losses and geometry in fp32
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1
     augment: bool                        # flip + colour jitter (thesis p = 0.5 / p = 1)
+    automask_warmup: NonNegativeInt      # first steps without the auto-mask (0 = the thesis's objective throughout)
 
 
 class Ch3SegmenterConfig(Section):
@@ -299,6 +300,138 @@ class Ch3AdapterConfig(Section):
         return self
 
 
+# ---- chapter 3: the a contrario cGAN (depthcast.experiments.ch3) -------------------------------
+class Ch3GanCommon(Section):
+    """Optimisation shared by the chapter's cGANs (pix2pix: Adam 2e-4, β1 0.5, linear decay over
+    the second half); each experiment carries its own TrainConfig (steps, batch, lr)."""
+
+    beta1: Annotated[float, Field(ge=0, lt=1)]
+    decay_from: Annotated[float, Field(ge=0, le=1)]   # share of max_steps after which lr decays linearly to 0
+    jitter: Annotated[float, Field(ge=1)]             # resize to jitter·size, random crop back (pix2pix 286/256)
+    d_norm: Literal["instance", "batch", "none"]      # discriminators' norm (see experiments.ch3 docstring)
+    dropout: Annotated[float, Field(ge=0, lt=1)]      # generators' dropout (pix2pix 0.5)
+
+
+class Ch3DepthConfig(Section):
+    """Image→depth on the NYUv2 stand-in: ResNet generator (1 channel, ReLU), PatchGAN."""
+
+    height: PositiveInt
+    width: PositiveInt
+    max_depth: PositiveFloat          # depth is fed to the networks as depth / max_depth
+    min_depth: PositiveFloat          # evaluation: GT valid above it; predictions clamped to [min, max]
+    seeds: PositiveInt                # seeds per model (thesis 6)
+    ngf: PositiveInt
+    ndf: PositiveInt
+    n_blocks: NonNegativeInt          # thesis 9
+    d_layers: PositiveInt             # 3: 70x70 PatchGAN
+    l1: NonNegativeFloat              # pix2pix λ_L1 = 100
+    gan_loss: Literal["bce", "lsgan", "hinge"]
+    eval_every: PositiveInt           # NDB/K over training (fig:collapse)
+    ndb_bins: Annotated[int, Field(ge=2)]        # K of NDB/K (thesis 100)
+    ndb_patch: PositiveInt                       # side of the non-overlapping patches (thesis 64 at 256²)
+    train: TrainConfig
+
+
+class Ch3SegmenterNetConfig(Section):
+    """The frozen segmenter scoring generated street images (mIoU, PA; FID features)."""
+
+    encoder: str
+    encoder_width: NonNegativeInt
+    aspp_channels: PositiveInt
+    aspp_rates: Annotated[list[PositiveInt], Field(min_length=1)]
+    low_level_channels: PositiveInt
+    decoder_channels: PositiveInt
+    output_stride: Literal[8, 16]
+    train: TrainConfig
+
+
+class Ch3Label2ImageConfig(Section):
+    """Label→image pix2pix (U-Net, PatchGAN) ± a contrario; conditionality test; λ strategies."""
+
+    ngf: PositiveInt
+    ndf: PositiveInt
+    num_downs: Annotated[int, Field(ge=2)]
+    d_layers: PositiveInt
+    l1: NonNegativeFloat
+    gan_loss: Literal["bce", "lsgan", "hinge"]
+    eval_every: PositiveInt                                   # mIoU over training (fig:mIoU c)
+    strategies: list[Literal["strategy2", "strategy3"]]       # extra λ strategies (fig:lambda_choice)
+    lengths: Annotated[list[Annotated[float, Field(gt=0, le=1)]], Field(min_length=1)]  # shares of training
+    optimal_steps: PositiveInt                                # D updates with G frozen (eq:optimaldiscrim)
+    optimal_lr: PositiveFloat
+    train: TrainConfig
+
+
+class Ch3HighResConfig(Section):
+    """tab:high_resolution: pix2pixHD-, SPADE- and CC-FPSE-style label→image ± a contrario."""
+
+    architectures: list[Literal["pix2pixhd", "spade", "cc_fpse"]]
+    ngf: PositiveInt
+    ndf: PositiveInt
+    n_blocks: NonNegativeInt          # pix2pixHD global generator's ResNet blocks
+    n_up: PositiveInt                 # SPADE generator's upsamplings
+    num_d: PositiveInt                # scales of the multi-scale discriminator
+    d_layers: PositiveInt             # layers of each scale's PatchGAN (3: 70x70; 2 at the cpu sizes)
+    feature_matching: NonNegativeFloat   # λ_FM (pix2pixHD/SPADE 10)
+    train: TrainConfig
+
+
+class Ch3Image2LabelConfig(Section):
+    """Image→label pix2pix (U-Net with a softmax over the classes) ± a contrario."""
+
+    ngf: PositiveInt
+    ndf: PositiveInt
+    num_downs: Annotated[int, Field(ge=2)]
+    d_layers: PositiveInt
+    l1: NonNegativeFloat
+    gan_loss: Literal["bce", "lsgan", "hinge"]
+    eval_every: PositiveInt
+    train: TrainConfig
+
+
+class Ch3ClassifierConfig(Section):
+    width: PositiveInt
+    train: TrainConfig
+
+
+class Ch3SingleLabelConfig(Section):
+    """Class-conditional BigGAN-style GAN (projection D, hinge loss) ± a contrario."""
+
+    size: Literal[8, 16, 32]          # CIFAR images resized to size² (32: native); the classifier's too
+    z_dim: PositiveInt
+    g_ch: PositiveInt
+    d_ch: PositiveInt
+    embed_dim: PositiveInt
+    n_blocks: PositiveInt
+    d_steps: PositiveInt              # D updates per G update (BigGAN on CIFAR: 4)
+    n_per_class: PositiveInt          # generated images per class for accuracy / IS / FID (thesis 10k)
+    train: TrainConfig
+
+    @model_validator(mode="after")
+    def _fits(self) -> "Ch3SingleLabelConfig":
+        if 4 * 2**self.n_blocks != self.size:
+            raise ValueError(f"n_blocks ({self.n_blocks}) up-blocks from 4x4 give {4 * 2**self.n_blocks}², not size {self.size}")
+        if self.z_dim % (self.n_blocks + 1):
+            raise ValueError(f"z_dim ({self.z_dim}) must split into n_blocks + 1 = {self.n_blocks + 1} equal chunks")
+        return self
+
+
+class Ch3Config(Section):
+    """Chapter 3, "Image-to-X with conditional GANs": the a contrario cGAN experiments."""
+
+    seed: NonNegativeInt
+    city_height: PositiveInt          # Cityscapes stand-in resized to this for every label/image task
+    city_width: PositiveInt
+    gan: Ch3GanCommon
+    depth: Ch3DepthConfig
+    segmenter: Ch3SegmenterNetConfig
+    label2image: Ch3Label2ImageConfig
+    high_resolution: Ch3HighResConfig
+    image2label: Ch3Image2LabelConfig
+    classifier: Ch3ClassifierConfig
+    single_label: Ch3SingleLabelConfig
+
+
 class BenchConfig(Section):
     repeats: PositiveInt
     n_images: PositiveInt
@@ -313,6 +446,7 @@ class Params(Section):
     eval: DepthEvalConfig
     background: BackgroundConfig
     ch3_adapter: Ch3AdapterConfig
+    ch3: Ch3Config
     pretrain: PretrainConfig
     ch4: Ch4Config
     bench: BenchConfig
@@ -371,21 +505,24 @@ def _ch4(name: str) -> dict:
         train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
                      num_workers=0, device="cpu", deterministic=True)
         return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
-                    lr_decay_at=0.75, augment=True)
+                    lr_decay_at=0.75, augment=True, automask_warmup=1)
     if name == "cpu":
-        # from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): no measured setting
-        # beats a median-scaled constant yet; crops-pretrained encoders start better than scratch,
-        # bf16 tracks fp32, and training on to 1500 steps made AbsRel worse, so 800 steps it is
-        train = dict(batch_size=8, lr=5e-4, weight_decay=0.0, max_steps=800, checkpoint_every=100, log_every=25,
+        # from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): with 100 warm-up
+        # steps the baseline passes the median-scaled constant by step 200 (AbsRel 0.25 vs 0.47 on
+        # the training drives at 800 steps); without them it never does. lr 5e-4 saturated every
+        # depth sigmoid within 30 warm-up steps; 2e-4 did as well as 1e-4 (0.23 at 800 steps)
+        train = dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=800, checkpoint_every=100, log_every=25,
                      num_workers=0, device="cpu", deterministic=True)
+        # automask_warmup: with the mask from step 0 the pose network never finds the forward motion
+        # (experiments/ch4.make_loss_fn); 100 unmasked steps are twice what it needed in a probe
         return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
-                    lr_decay_at=0.75, augment=True)
+                    lr_decay_at=0.75, augment=True, automask_warmup=100)
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
     return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=15 / 40,
-                augment=True)
+                augment=True, automask_warmup=0)
 
 
 _EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,
@@ -429,6 +566,60 @@ def _ch3_adapter(name: str) -> dict:
                 end_to_end=dict(lambda_adapter=1.0, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False)))
 
 
+def _ch3(name: str) -> dict:
+    """Chapter 3 a contrario cGAN. cpu: tiny widths at low resolution (NYU 48x64, Cityscapes 32x64,
+    CIFAR 32x32), a few hundred steps, sized for about 12 minutes of `dvc repro` on 2 cores.
+    paper: the thesis's settings (256² pix2pix, 200 epochs with decay from 100, U-Net256,
+    ResNet-9, 6 seeds; BigGAN's CIFAR settings)."""
+    def train(batch, lr, steps, log, workers=0, device="cpu", det=True):
+        return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=steps,
+                    log_every=log, num_workers=workers, device=device, deterministic=det)
+
+    gan = dict(beta1=0.5, decay_from=0.5, jitter=286 / 256, d_norm="instance", dropout=0.5)
+    # cpu: the BigGAN-style GAN at 16² with lr 4e-4 (2e-4 in BigGAN) to learn anything in 600 steps
+    if name in ("smoke", "cpu"):
+        s = name == "smoke"
+        n = (lambda smoke, cpu: smoke if s else cpu)  # noqa: E731
+        depth = dict(height=32 if s else 48, width=32 if s else 64, max_depth=10.0, min_depth=1e-3,
+                     seeds=n(2, 6), ngf=n(4, 8), ndf=n(4, 8), n_blocks=n(1, 2), d_layers=n(2, 3), l1=100.0,
+                     gan_loss="bce", eval_every=n(2, 25), ndb_bins=n(4, 20), ndb_patch=n(16, 16),
+                     train=train(2 if s else 8, 2e-4, n(3, 150), n(1, 10)))
+        seg = dict(encoder="resnet18", encoder_width=n(8, 16), aspp_channels=n(16, 48), aspp_rates=[1, 2],
+                   low_level_channels=n(8, 16), decoder_channels=n(16, 48), output_stride=8,
+                   train=train(2 if s else 8, 1e-3, n(3, 300), n(1, 10)))
+        l2i = dict(ngf=n(4, 16), ndf=n(4, 16), num_downs=5, d_layers=n(2, 3), l1=100.0, gan_loss="bce",
+                   eval_every=n(2, 50), strategies=["strategy2", "strategy3"], lengths=[0.5, 1.0],
+                   optimal_steps=n(3, 150), optimal_lr=2e-4, train=train(2 if s else 4, 2e-4, n(4, 300), n(1, 10)))
+        hr = dict(architectures=["pix2pixhd", "spade", "cc_fpse"], ngf=n(4, 12), ndf=n(4, 12), n_blocks=n(1, 2),
+                  n_up=n(3, 4), num_d=2, d_layers=2, feature_matching=10.0, train=train(2 if s else 4, 2e-4, n(3, 150), n(1, 10)))
+        i2l = dict(ngf=n(4, 16), ndf=n(4, 16), num_downs=5, d_layers=n(2, 3), l1=100.0, gan_loss="bce",
+                   eval_every=n(2, 50), train=train(2 if s else 4, 2e-4, n(3, 300), n(1, 10)))
+        cls = dict(width=n(4, 16), train=train(4 if s else 64, 1e-3, n(3, 300), n(1, 25)))
+        single = dict(size=16, z_dim=n(15, 30), g_ch=n(4, 16), d_ch=n(4, 16), embed_dim=n(8, 16), n_blocks=2,
+                      d_steps=1, n_per_class=n(4, 100), train=train(4 if s else 16, 4e-4, n(3, 600), n(1, 25)))
+        return dict(seed=0, city_height=32, city_width=64, gan=gan, depth=depth, segmenter=seg, label2image=l2i,
+                    high_resolution=hr, image2label=i2l, classifier=cls, single_label=single)
+    # paper: thesis ch3 / appendix "Reproducibility" (256² inputs, 200 epochs, decay from epoch 100, batch 1)
+    gan = dict(gan, d_norm="batch")
+    depth = dict(height=256, width=256, max_depth=10.0, min_depth=1e-3, seeds=6, ngf=64, ndf=64, n_blocks=9,
+                 d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000, ndb_bins=100, ndb_patch=64,
+                 train=train(1, 2e-4, 200 * 795, 100, 8, "auto", False))
+    seg = dict(encoder="resnet101", encoder_width=0, aspp_channels=256, aspp_rates=[6, 12, 18], low_level_channels=48,
+               decoder_channels=256, output_stride=16, train=train(8, 1e-4, 50_000, 100, 8, "auto", False))
+    l2i = dict(ngf=64, ndf=64, num_downs=8, d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000,
+               strategies=["strategy2", "strategy3"], lengths=[0.1, 0.5, 1.0], optimal_steps=2975,
+               optimal_lr=2e-4, train=train(1, 2e-4, 200 * 2975, 100, 8, "auto", False))
+    hr = dict(architectures=["pix2pixhd", "spade", "cc_fpse"], ngf=64, ndf=64, n_blocks=9, n_up=5, num_d=2, d_layers=3,
+              feature_matching=10.0, train=train(16, 2e-4, 200 * 2975 // 16, 100, 8, "auto", False))
+    i2l = dict(ngf=64, ndf=64, num_downs=8, d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000,
+               train=train(1, 2e-4, 200 * 2975, 100, 8, "auto", False))
+    cls = dict(width=64, train=train(128, 1e-3, 30_000, 100, 8, "auto", False))
+    single = dict(size=32, z_dim=128, g_ch=64, d_ch=64, embed_dim=128, n_blocks=3, d_steps=4, n_per_class=10_000,
+                  train=train(50, 2e-4, 100_000, 100, 8, "auto", False))
+    return dict(seed=0, city_height=256, city_width=512, gan=gan, depth=depth, segmenter=seg, label2image=l2i,
+                high_resolution=hr, image2label=i2l, classifier=cls, single_label=single)
+
+
 def preset(name: str) -> Params:
     """The complete configuration of preset ``name`` (``smoke``, ``cpu`` or ``paper``)."""
     if name not in PRESETS:
@@ -461,6 +652,7 @@ def preset(name: str) -> Params:
             bench=dict(repeats=10, n_images=32),
         )
     cfg["ch3_adapter"] = _ch3_adapter(name)
+    cfg["ch3"] = _ch3(name)
     return validate(cfg)
 
 

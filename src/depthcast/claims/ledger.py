@@ -28,8 +28,12 @@ DEPTH = ["abs_rel", "rmse", "rmse_log"]
 @claim("C3.1", "ch3", "An optimal baseline D accepts most real a-contrario pairs (thesis: 99.9 % wrongly "
        "classified); the a contrario D rejects most (thesis: 91.9 %).")
 def _c3_1(root: Path) -> ClaimResult:
+    # items: validation images' real-a-contrario pairs (x̃, y), judged real when most of their
+    # patches are, by each model's optimal D at the end of training (depthcast.experiments.ch3)
+    note = "(optimal D, end of training; whether the rejection is conditional: AUC in tab:ch3_conditionality)"
     return all_of([
-        share_of_items(root, "ch3/per_image/conditionality_acontrario.csv", "judged_real", expect_above_half=False),
+        share_of_items(root, "ch3/per_image/conditionality_acontrario.csv", "judged_real", expect_above_half=False,
+                       extra=note),
         share_of_items(root, "ch3/per_image/conditionality_baseline.csv", "judged_real", expect_above_half=True),
     ])
 
@@ -48,8 +52,32 @@ def _c3_3(root: Path) -> ClaimResult:
 
 @claim("C3.4", "ch3", "A contrario improves class-conditional accuracy without worse IS/FID.")
 def _c3_4(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch3", "single_label_baseline"), per_image("ch3", "single_label_acontrario"),
-                              ["accuracy"], extra="(IS/FID are set-level: compared in tab:biggan_table)")
+    accuracy = paired_improvement(root, per_image("ch3", "single_label_baseline"),
+                                  per_image("ch3", "single_label_acontrario"), ["accuracy"])
+    return all_of([accuracy, _set_level(root, "ch3/metrics/single_label.json", ("is_improvement", "fid_improvement"),
+                                        "(IS/FID: paired bootstrap over the generated images, computed by the stage; "
+                                        "'without worse' is read as 'better': an interval across 0 is inconclusive)")])
+
+
+def _set_level(root: Path, rel: str, keys: tuple[str, ...], extra: str) -> ClaimResult:
+    """Set-level effects whose bootstrap intervals the stage computed (``comparison`` in ``rel``),
+    under the ledger's verdict rule (interval above 0 → reproduced, below → not reproduced)."""
+    import json
+
+    from depthcast.claims.evidence import not_measured
+
+    path = root / rel
+    if not path.is_file():
+        return not_measured([rel], f"missing: {rel}")
+    comp = json.loads(path.read_text()).get("comparison", {})
+    if not all(k in comp for k in keys):
+        return not_measured([rel], f"{rel} has no comparison.{'/'.join(keys)}")
+    signs = [1 if comp[k]["low"] > 0 else -1 if comp[k]["high"] < 0 else 0 for k in keys]
+    verdict = "reproduced" if all(x > 0 for x in signs) else "not reproduced" if any(x < 0 for x in signs) else "inconclusive"
+    first = comp[keys[0]]
+    detail = "; ".join(f"{k}: {comp[k]['effect']:+.4g} [{comp[k]['low']:+.4g}, {comp[k]['high']:+.4g}] (n={comp[k]['n']})"
+                       for k in keys)
+    return ClaimResult(verdict, first["effect"], (first["low"], first["high"]), f"{detail} {extra}", (rel,))
 
 
 @claim("C3.5", "ch3", "A contrario improves image→label mIoU.")
@@ -60,7 +88,8 @@ def _c3_5(root: Path) -> ClaimResult:
 
 @claim("C3.6", "ch3", "A contrario lowers NDB/K (less mode collapse).")
 def _c3_6(root: Path) -> ClaimResult:
-    return seed_improvement(root, per_seed("ch3", "depth_pix2pix"), per_seed("ch3", "depth_pix2pix_acontrario"), ["ndb_k"])
+    return seed_improvement(root, per_seed("ch3", "depth_pix2pix"), per_seed("ch3", "depth_pix2pix_acontrario"), ["ndb_k"],
+                            extra="(NDB/K of the generated test depth maps at the end of training, one per seed)")
 
 
 @claim("C3.7", "ch3", "The adapter improves night segmentation; end-to-end training improves it further.")

@@ -14,11 +14,13 @@ training split (Zhou's list, both cameras), pooled over points, under the evalua
 valid range and crop. It is metric, so it is evaluated without median scaling (with it, any
 constant would give the same scores).
 
-Adding "copy the last LiDAR scan" (thesis ch5) follows the same path: ``fit`` returns ``{}`` (or
-the horizon), ``build`` returns a DepthModel whose ``predict(frames, *, entries)`` takes the
-batch's split entries (the evaluation passes them to a ``predict`` with that keyword) and reads
-the scan ``n`` frames before each entry; as the evaluation needs a positive depth at every GT
-point, it must also choose how pixels without a past point are filled.
+``copy_last_scan_0.5s`` and ``copy_last_scan_1s`` ("Copy last LiDAR scan", thesis ch5, after Qi
+et al. 2019): the forecast of frame ``f`` is the LiDAR scan of frame ``f - n`` (n = horizon × 10 Hz)
+projected into the camera as it was then, copied unchanged; pixels without a past point take the
+nearest past point's depth (the evaluation needs a positive depth at every GT point). Metric, no
+median scaling. Its ``predict(frames, *, entries)`` takes the batch's split entries (the
+evaluation passes them to a ``predict`` with that keyword); an entry without ``n`` past frames
+is refused, so a forecasting split must start late enough.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy import ndimage
 from tqdm import tqdm
 
 from depthcast.data.formats import kitti_raw
@@ -87,8 +90,49 @@ def build_train_mean(stats: dict, params) -> DepthModel:
     return DepthModel(family="train_mean", predict=predict, input_offsets=(0,), median_scaling=False)
 
 
+# ------------------------------------------------------------------------------ copy last scan
+
+KITTI_FPS = 10  # KITTI raw (and its synthetic stand-in) record at 10 Hz
+
+
+def fill_nearest(sparse: np.ndarray) -> np.ndarray:
+    """(H, W) depth with 0 = no point -> every pixel takes the depth of its nearest point."""
+    empty = sparse <= 0
+    if empty.all():
+        raise DatasetFormatError("the past LiDAR scan has no point in the image")
+    _, (rows, cols) = ndimage.distance_transform_edt(empty, return_indices=True)
+    return sparse[rows, cols]
+
+
+def copy_last_scan(horizon_s: float) -> Reference:
+    frames_back = round(horizon_s * KITTI_FPS)
+
+    def fit(params, progress: bool = True) -> dict:
+        return {"horizon_s": horizon_s, "frames_back": frames_back}
+
+    def build(stats: dict, params) -> DepthModel:
+        drives, n = Drives(params.data.root("kitti")), int(stats["frames_back"])
+
+        def predict(frames: torch.Tensor, *, entries) -> torch.Tensor:
+            maps = []
+            for e in entries:
+                past = e.frame - n
+                if past not in drives(e.folder).frame_ids(e.cam):
+                    raise DatasetFormatError(f"{e.folder} frame {e.frame}: no scan {n} frames earlier "
+                                             f"(copy_last_scan needs a split whose frames have {horizon_s} s of past)")
+                maps.append(fill_nearest(ground_truth(drives(e.folder), past, e.cam, "lidar")))
+            return torch.from_numpy(np.stack(maps)).float()[:, None]
+
+        return DepthModel(family=f"copy_last_scan_{horizon_s:g}s", predict=predict, input_offsets=(0,),
+                          median_scaling=False)
+
+    return Reference(fit, build)
+
+
 REFERENCES: dict[str, Reference] = {
     "train_mean": Reference(fit_train_mean, build_train_mean),
+    "copy_last_scan_0.5s": copy_last_scan(0.5),
+    "copy_last_scan_1s": copy_last_scan(1.0),
 }
 
 
@@ -138,3 +182,13 @@ def load_train_mean_scaled(run_dir: str | Path, params) -> DepthModel:
     model = load_train_mean(run_dir, params)
     return DepthModel(family="train_mean_scaled", predict=model.predict, input_offsets=model.input_offsets,
                       median_scaling=True)
+
+
+def load_copy_last_scan_05(run_dir: str | Path, params) -> DepthModel:
+    """Family ``copy_last_scan_0.5s`` of :data:`depthcast.models.registry.FAMILIES`."""
+    return load_reference("copy_last_scan_0.5s", run_dir, params)
+
+
+def load_copy_last_scan_1(run_dir: str | Path, params) -> DepthModel:
+    """Family ``copy_last_scan_1s``."""
+    return load_reference("copy_last_scan_1s", run_dir, params)

@@ -9,6 +9,7 @@ generic :func:`depthcast.training.fit`; this module owns only the forward pass a
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -63,8 +64,15 @@ def _autocast(precision: str, device: torch.device):
     return contextlib.nullcontext()
 
 
-def make_loss_fn(spec: SnippetSpec, options: ObjectiveOptions, precision: str):
-    """``loss_fn(model, batch)`` for :func:`~depthcast.training.fit`: one target, its sources."""
+def make_loss_fn(spec: SnippetSpec, options: ObjectiveOptions, precision: str, automask_warmup: int = 0):
+    """``loss_fn(model, batch)`` for :func:`~depthcast.training.fit`: one target, its sources.
+
+    With ``automask_warmup = n`` the first n steps train without the auto-mask (fit reports the
+    step through ``loss_fn.at_step``). From near-identity initial poses the mask keeps only the
+    pixels that the current, random motion happens to explain, and on our low-texture street the
+    pose network stays on that wrong motion (measured: with GT depth given, its translation is
+    still orthogonal to the true one after 300 steps with the mask, aligned after 50 without).
+    """
     (target_offset,) = spec.targets
     sources = spec.sources[target_offset]
     t = spec.position(target_offset)
@@ -83,8 +91,12 @@ def make_loss_fn(spec: SnippetSpec, options: ObjectiveOptions, precision: str):
                                                translation[i * B:(i + 1) * B].float(), o < target_offset)
                          for i, o in enumerate(sources)], dim=1)
         to_depth = (model.module if hasattr(model, "module") else model).to_depth
-        return self_supervised_loss(images[:, t], images[:, s_pos], disps, T, batch["K"], to_depth, options)
+        opts = warmup_options if steps_done["n"] < automask_warmup else options
+        return self_supervised_loss(images[:, t], images[:, s_pos], disps, T, batch["K"], to_depth, opts)
 
+    steps_done = {"n": 0}
+    warmup_options = dataclasses.replace(options, automask=False)
+    loss_fn.at_step = lambda step: steps_done.update(n=step)
     return loss_fn
 
 
@@ -170,9 +182,9 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
     every = validate_every if validate_every is not None else max(cfg.train.checkpoint_every, 1)
     run_dir = Path(run_dir or RUNS / name)
     start = time.perf_counter()
-    metrics = fit(model, make_loss_fn(CH4, ObjectiveOptions.from_config(cfg.loss), cfg.precision), dataset,
-                  cfg.train, run_dir, seed=params.seed, scheduler_factory=scheduler,
-                  validate=TrainValidation(params), validate_every=every)
+    loss_fn = make_loss_fn(CH4, ObjectiveOptions.from_config(cfg.loss), cfg.precision, cfg.automask_warmup)
+    metrics = fit(model, loss_fn, dataset, cfg.train, run_dir, seed=params.seed, scheduler_factory=scheduler,
+                  validate=TrainValidation(params), validate_every=every, on_step_start=loss_fn.at_step)
     # wall time of this invocation (a resumed run counts only what it trained), for the closing notes
     atomic_write_json(run_dir / "train_time.json", {
         "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],

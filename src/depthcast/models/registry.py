@@ -21,6 +21,8 @@ FAMILIES: dict[str, str] = {
     "monodepth2": "depthcast.experiments.ch4:load_monodepth2",
     "train_mean": "depthcast.evaluation.references:load_train_mean",
     "train_mean_scaled": "depthcast.evaluation.references:load_train_mean_scaled",
+    "copy_last_scan_0.5s": "depthcast.evaluation.references:load_copy_last_scan_05",
+    "copy_last_scan_1s": "depthcast.evaluation.references:load_copy_last_scan_1",
 }
 
 

@@ -138,13 +138,16 @@ def fit(
     scheduler_factory: SchedulerFactory | None = None,
     collate_fn: Callable[[list], Any] | None = None,
     on_step_end: Callable[[int, float], None] | None = None,
+    on_step_start: Callable[[int], None] | None = None,
     validate: Callable[[nn.Module], Mapping[str, float]] | None = None,
     validate_every: int = 0,
 ) -> dict[str, Any]:
     """Train ``model`` in place for ``cfg.max_steps`` optimiser steps; resume from ``run_dir`` if possible.
 
     ``optimizer_factory(model)`` defaults to Adam(lr, weight_decay); ``scheduler_factory(optimizer)``
-    is stepped once per step. ``on_step_end(step, loss)`` runs on every rank after each step (and
+    is stepped once per step. ``on_step_start(steps_done)`` runs on every rank before each step
+(after a resume, first with the checkpoint's step), for schedules inside ``loss_fn``.
+``on_step_end(step, loss)`` runs on every rank after each step (and
     after that step's checkpoint). ``validate(model)`` runs every ``validate_every`` steps and at
     the last one, in eval mode without gradients; its scalars join the curves as ``val/<name>``.
     A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as
@@ -157,7 +160,7 @@ def fit(
                 torch.is_deterministic_algorithms_warn_only_enabled())
     try:
         return _fit(info, model, loss_fn, dataset, cfg, Path(run_dir), seed, optimizer_factory,
-                    scheduler_factory, collate_fn, on_step_end, validate, validate_every)
+                    scheduler_factory, collate_fn, on_step_end, validate, validate_every, on_step_start)
     finally:
         torch.use_deterministic_algorithms(prev_det[0], warn_only=prev_det[1])
         dd.teardown(info)
@@ -165,7 +168,7 @@ def fit(
 
 def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: Path, seed: int,
          optimizer_factory, scheduler_factory, collate_fn, on_step_end, validate=None,
-         validate_every: int = 0) -> dict[str, Any]:
+         validate_every: int = 0, on_step_start=None) -> dict[str, Any]:
     local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
     set_deterministic(cfg)
     ck.seed_everything(seed + info.rank)  # ranks differ (dropout), the sampler's seed does not
@@ -202,6 +205,8 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
             sampler.start = batch_in_epoch * local_batch
             generator.manual_seed(_derived_seed(seed, info.rank, epoch))  # worker seeds: f(seed, epoch)
             for batch in loader:
+                if on_step_start is not None:
+                    on_step_start(step)
                 loss, logs = loss_fn(net, to_device(batch, info.device))
                 if loss.ndim != 0:
                     raise ValueError(f"loss_fn must return a scalar loss, got shape {tuple(loss.shape)}")

@@ -61,7 +61,8 @@ class Style:
     signs_per_100m: float = 1.5
     parked_per_100m: float = 5.0
     # moving actors per 100 m of road
-    lead_cars: int = 1              # cars ahead in the ego lane at about the ego speed
+    lead_cars: int = 1              # cars ahead in the ego lane at about the ego speed, at most
+    lead_car_probability: float = 0.4  # share of drives that have each of them (KITTI: some, not all)
     same_lane_per_100m: float = 0.8
     oncoming_per_100m: float = 2.2
     pedestrians_per_100m: float = 3.0
@@ -483,11 +484,18 @@ def _actors(rng: np.random.Generator, road: Road, st: Style, ego: Trajectory, ri
     if not moving:
         return actors
     s_ego0 = ego.s[0]
-    # lead cars: ahead in the ego lane, about the ego's speed (the "infinite depth" case)
+    # lead cars: ahead in the ego lane, about the ego's speed (the "infinite depth" case). Only some
+    # drives have one: a car glued to the image centre in every frame teaches a monocular network
+    # that the centre is infinitely far (on curves the auto-mask keeps it: rotation explains it
+    # better than the identity). Whether a drive has one comes from its own stream, so every
+    # other draw of the world is the same with or without it.
+    keep = rng.spawn(1)[0]
     for i in range(st.lead_cars):
         kind = "car" if rng.random() < 0.8 else "truck"
-        actors.append(Actor(next(track), kind, car_parts(palette(), kind), s0=s_ego0 + rng.uniform(9, 22) + 18 * i,
-                            d0=-st.lane_width / 2, v_s=v_ego * rng.uniform(0.97, 1.03)))
+        lead = Actor(next(track), kind, car_parts(palette(), kind), s0=s_ego0 + rng.uniform(9, 22) + 18 * i,
+                     d0=-st.lane_width / 2, v_s=v_ego * rng.uniform(0.97, 1.03))
+        if keep.random() < st.lead_car_probability:
+            actors.append(lead)
     # other traffic in the ego lane, slower or faster, and oncoming traffic
     # (no slower than the ego, so neither the ego nor the lead car drives through them)
     for s in rng.uniform(s_ego0 + 45, s_hi, rng.poisson(st.same_lane_per_100m * length / 100)):
