@@ -27,7 +27,7 @@ from depthcast.experiments.pretrain import encoder_weights_path
 
 RUNS = Path("runs/bench/ch4_convergence")
 BASE = dict(height=64, width=192, encoder="resnet18", lr=1e-4, precision="bf16", init="crops", steps=800,
-            lr_decay_at=0.75, automask_warmup=100)
+            lr_decay_at=0.75, automask_warmup=100, seed=0)
 # name -> changes to BASE (the cpu preset's configuration). init "crops": both encoders start from
 # `python -m depthcast pretrain` (classification of the synthetic object crops, no depth).
 CONFIGS = {
@@ -36,6 +36,9 @@ CONFIGS = {
     "r18_64x192_bf16_lr1e-4_crops_nowarmup_400": dict(automask_warmup=0, steps=400),
     # a faster learning rate (5e-4 saturated every depth sigmoid within 30 warm-up steps)
     "r18_64x192_bf16_lr2e-4_crops": dict(lr=2e-4),
+    # the cpu preset's configuration with another seed (decoder init, batch order, augmentation):
+    # does it reliably pass the constant?
+    "r18_64x192_bf16_lr1e-4_crops_seed1": dict(seed=1),
 }
 # The cpu preset's own training (stage train_ch4_monodepth2) logs the same validation: its curve
 # is collected too, under this name (it is not retrained here): BASE today.
@@ -49,8 +52,8 @@ def settings(name: str) -> dict:
 def configured(name: str):
     c = settings(name)
     params = preset("cpu")
-    params = params.model_copy(update=dict(data=params.data.model_copy(update=dict(height=c["height"],
-                                                                                  width=c["width"]))))
+    params = params.model_copy(update=dict(seed=c["seed"], data=params.data.model_copy(
+        update=dict(height=c["height"], width=c["width"]))))
     ch = params.ch4
     weights = str(encoder_weights_path(c["encoder"])) if c["init"] == "crops" else None
     cfg = ch.model_copy(update=dict(
@@ -89,7 +92,7 @@ def cpu_preset_settings() -> dict:
     c = p.ch4
     return dict(height=p.data.height, width=p.data.width, encoder=c.model.encoder, lr=c.train.lr,
                 precision=c.precision, init="crops" if c.model.encoder_weights else "scratch",
-                steps=c.train.max_steps, lr_decay_at=c.lr_decay_at, automask_warmup=c.automask_warmup)
+                steps=c.train.max_steps, lr_decay_at=c.lr_decay_at, automask_warmup=c.automask_warmup, seed=p.seed)
 
 
 def run(cfg, timeit) -> dict:

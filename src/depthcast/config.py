@@ -345,8 +345,8 @@ class Ch3SegmenterNetConfig(Section):
     train: TrainConfig
 
 
-class Ch3Label2ImageConfig(Section):
-    """Label→image pix2pix (U-Net, PatchGAN) ± a contrario; conditionality test; λ strategies."""
+class Ch3Pix2PixConfig(Section):
+    """The U-Net generator + PatchGAN pair that label→image and image→label share."""
 
     ngf: PositiveInt
     ndf: PositiveInt
@@ -354,7 +354,12 @@ class Ch3Label2ImageConfig(Section):
     d_layers: PositiveInt
     l1: NonNegativeFloat
     gan_loss: Literal["bce", "lsgan", "hinge"]
-    eval_every: PositiveInt                                   # mIoU over training (fig:mIoU c)
+    eval_every: PositiveInt                                   # mIoU over training (fig:mIoU c, fig:city)
+
+
+class Ch3Label2ImageConfig(Ch3Pix2PixConfig):
+    """Label→image pix2pix (U-Net, PatchGAN) ± a contrario; conditionality test; λ strategies."""
+
     strategies: list[Literal["strategy2", "strategy3"]]       # extra λ strategies (fig:lambda_choice)
     lengths: Annotated[list[Annotated[float, Field(gt=0, le=1)]], Field(min_length=1)]  # shares of training
     optimal_steps: PositiveInt                                # D updates with G frozen (eq:optimaldiscrim)
@@ -376,16 +381,9 @@ class Ch3HighResConfig(Section):
     train: TrainConfig
 
 
-class Ch3Image2LabelConfig(Section):
+class Ch3Image2LabelConfig(Ch3Pix2PixConfig):
     """Image→label pix2pix (U-Net with a softmax over the classes) ± a contrario."""
 
-    ngf: PositiveInt
-    ndf: PositiveInt
-    num_downs: Annotated[int, Field(ge=2)]
-    d_layers: PositiveInt
-    l1: NonNegativeFloat
-    gan_loss: Literal["bce", "lsgan", "hinge"]
-    eval_every: PositiveInt
     train: TrainConfig
 
 

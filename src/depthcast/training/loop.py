@@ -146,10 +146,10 @@ def fit(
 
     ``optimizer_factory(model)`` defaults to Adam(lr, weight_decay); ``scheduler_factory(optimizer)``
     is stepped once per step. ``on_step_start(steps_done)`` runs on every rank before each step
-(after a resume, first with the checkpoint's step), for schedules inside ``loss_fn``.
-``on_step_end(step, loss)`` runs on every rank after each step (and
-    after that step's checkpoint). ``validate(model)`` runs every ``validate_every`` steps and at
-    the last one, in eval mode without gradients; its scalars join the curves as ``val/<name>``.
+    (after a resume, first with the checkpoint's step), for schedules inside ``loss_fn``;
+    ``on_step_end(step, loss)`` runs on every rank after each step (and after that step's
+    checkpoint). ``validate(model)`` runs every ``validate_every`` steps and at the last one, in
+    eval mode without gradients; its scalars join the curves as ``val/<name>``.
     A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as
     a lone process or under ``torchrun`` (DDP), where
     ``cfg.batch_size`` is the global batch. Returns the final metrics (as written to
