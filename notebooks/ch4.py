@@ -156,7 +156,9 @@ for i in range(n):
         ax.set_xticks([]), ax.set_yticks([])
         if i == 0:
             ax.set_title(title)
-    axes[i, 0].set_ylabel(str(samples["items"][i]).split("/")[-1][:28], fontsize=7)
+    folder, frame, side = str(samples["items"][i]).split()
+    drive = folder.split("_drive_")[-1].removesuffix("_sync")
+    axes[i, 0].set_ylabel(f"drive {drive}\nframe {int(frame)} ({side})", fontsize=7)  # short: rows stay apart
 fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="Spectral"), ax=axes[:, 1:3], label="depth [m]", shrink=0.8)
 show(fig, "fig:ch4_baseline_depth")
 
