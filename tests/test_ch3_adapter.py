@@ -252,9 +252,11 @@ def test_adapter_term_reaches_the_generator():
 
 
 def test_linear_decay_schedule():
-    f = ch3._linear_decay(100, 0.5)
+    from depthcast.training.adversarial import linear_decay
+
+    f = linear_decay(100, 0.5)
     assert [f(0), f(50), f(75), f(100)] == [1.0, 1.0, 0.5, 0.0]
-    assert ch3._linear_decay(10, 1.0)(9) == 1.0
+    assert linear_decay(10, 1.0)(9) == 1.0
 
 
 # ------------------------------------------------------------------------------ routing, config

@@ -45,7 +45,7 @@ from depthcast.models.adapter import Adapter, adapter_loss
 from depthcast.models.gan import CycleGAN, from_gan, to_gan
 from depthcast.models.segmentation import DeepLabV3Plus, freeze
 from depthcast.training import WEIGHTS_NAME, choose_device, fit, seed_everything
-from depthcast.training.adversarial import fit_alternating
+from depthcast.training.adversarial import fit_alternating, linear_decay
 
 RUNS = Path("runs/ch3_adapter")
 STEPS = ("segmenter", "cyclegan", "two_phase", "end_to_end")
@@ -270,18 +270,6 @@ def trained_adapter(cfg: Ch3AdapterConfig, step: str) -> Adapter:
     return freeze(load_weights(build_adapter(cfg), run_dir(step) / WEIGHTS_NAME, prefix))
 
 
-def _linear_decay(steps: int, decay_from: float):
-    """lr factor: 1 until ``decay_from · steps``, then linearly to 0 at ``steps`` (CycleGAN's schedule)."""
-    start = decay_from * steps
-
-    def factor(step: int) -> float:
-        if step < start or steps <= start:
-            return 1.0
-        return max(0.0, 1.0 - (step - start) / (steps - start))
-
-    return factor
-
-
 @torch.no_grad()
 def _batched(fn, images: torch.Tensor, device: torch.device, desc: str) -> torch.Tensor:
     out = []
@@ -330,7 +318,7 @@ def _gan_optimizers(cg: CycleGAN, cfg: Ch3AdapterConfig, lr: float, adapter: Ada
 
 
 def _schedulers(optimizers: dict, steps: int, decay_from: float) -> dict:
-    return {n: torch.optim.lr_scheduler.LambdaLR(o, _linear_decay(steps, decay_from)) for n, o in optimizers.items()}
+    return {n: torch.optim.lr_scheduler.LambdaLR(o, linear_decay(steps, decay_from)) for n, o in optimizers.items()}
 
 
 def _unpaired(p: Params) -> Unpaired:
@@ -400,7 +388,7 @@ def train_two_phase(p: Params) -> dict:
         return adapter_loss(M(net(night_crop)), day_logits, target), {}
 
     def sched(opt):
-        return torch.optim.lr_scheduler.LambdaLR(opt, _linear_decay(train.max_steps, cfg.cyclegan.decay_from))
+        return torch.optim.lr_scheduler.LambdaLR(opt, linear_decay(train.max_steps, cfg.cyclegan.decay_from))
 
     return fit(adapter, loss_fn, Aligned(day, fake_night, crop=cfg.crop), train, run_dir("two_phase"),
                seed=cfg.seed, scheduler_factory=sched)

@@ -230,9 +230,14 @@ def pad_instances(masks: Sequence[torch.Tensor], n_max: int, scores: Sequence[to
     return out, boxes, valid
 
 
+def first_cover(masks: torch.Tensor, dim: int) -> torch.Tensor:
+    """Bool masks made disjoint along ``dim``: a pixel stays with the first instance covering it."""
+    m = masks.bool()
+    taken = torch.cumsum(m.int(), dim=dim) - m.int()   # instances before i covering the pixel
+    return m & (taken == 0)
+
+
 def warp_masks(masks: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """``(B, N, H, W)`` float masks for :func:`~depthcast.geometry.instance_warp`: padding zeroed,
     overlaps resolved to the first (highest-ranked) instance so that the masks are disjoint."""
-    m = masks.bool() & valid[..., None, None]
-    taken = torch.cumsum(m.int(), dim=1) - m.int()   # instances before i covering the pixel
-    return (m & (taken == 0)).float()
+    return first_cover(masks.bool() & valid[..., None, None], dim=1).float()

@@ -32,6 +32,7 @@ from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredic
 from torchvision.ops import MultiScaleRoIAlign, nms
 
 from depthcast.models.fpn import FeaturePyramid, FPNOptions
+from depthcast.models.instance_depth import first_cover
 
 #: Detected classes; label ``k`` (1-based, 0 is background) is ``CLASSES[k - 1]``.
 CLASSES = ("car", "pedestrian", "cyclist")
@@ -262,10 +263,8 @@ def disjoint_masks(masks: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
     if masks.shape[0] == 0:
         return masks.bool()
     order = scores.argsort(descending=True)
-    m = masks[order].bool()
-    first = torch.cumsum(m.int(), 0) - m.int() == 0
-    out = torch.zeros_like(m)
-    out[order] = m & first
+    out = torch.zeros_like(masks, dtype=torch.bool)
+    out[order] = first_cover(masks[order], dim=0)
     return out
 
 

@@ -97,6 +97,19 @@ class _Updater:
         return value
 
 
+def linear_decay(steps: int, decay_from: float) -> Callable[[int], float]:
+    """lr factor for ``LambdaLR``: 1 until ``decay_from · steps``, then linearly to 0 at ``steps``
+    (the pix2pix / CycleGAN schedule)."""
+    start = decay_from * steps
+
+    def factor(step: int) -> float:
+        if step < start or steps <= start:
+            return 1.0
+        return max(0.0, 1.0 - (step - start) / (steps - start))
+
+    return factor
+
+
 def fit_alternating(
     modules: nn.Module,
     optimizers: Mapping[str, torch.optim.Optimizer],

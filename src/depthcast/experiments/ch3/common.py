@@ -40,7 +40,7 @@ from depthcast.losses.acontrario import (PAIRINGS, Lambdas, acontrario_condition
                                          generator_adversarial_loss, judged_real)
 from depthcast.models.pix2pix import DOut, feature_matching_loss
 from depthcast.training import choose_device
-from depthcast.training.adversarial import fit_alternating
+from depthcast.training.adversarial import fit_alternating, linear_decay
 
 RUNS = Path("runs/ch3")
 RESULTS = Path("results/ch3")
@@ -261,17 +261,6 @@ def cgan_step(m: PairedCGAN, batch, update, obj: Objective) -> dict[str, torch.T
     logs["grad_d"] = _mean_abs_grad(m.D.parameters())
     logs.update({f"d_{k}": v for k, v in pair.items()})
     return logs
-
-
-def linear_decay(steps: int, decay_from: float):
-    start = decay_from * steps
-
-    def factor(step: int) -> float:
-        if step < start or steps <= start:
-            return 1.0
-        return max(0.0, 1.0 - (step - start) / (steps - start))
-
-    return factor
 
 
 def adam_pair(m: PairedCGAN, train: TrainConfig, cfg: Ch3Config):
