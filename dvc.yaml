@@ -193,6 +193,13 @@ stages:
       - results/ch3/metrics/single_label.json
       - results/ch3/per_image/image2label_baseline.csv
       - results/ch3/per_image/image2label_acontrario.csv
+      # chapter 4 (C4.1-C4.3)
+      - results/ch4/per_image/monodepth2.csv
+      - results/ch4/per_image/A2.csv
+      - results/ch4/per_image/A3.csv
+      - results/ch4/per_image/A4.csv
+      - results/ch4/per_image/A5.csv
+      - results/ch4/per_image/A6.csv
     outs:
       - results/claims.json:
           cache: false
@@ -351,7 +358,13 @@ stages:
       - data.height
       - data.width
       - eval
-      - ch4
+      - ch4.model
+      - ch4.loss
+      - ch4.train
+      - ch4.precision
+      - ch4.lr_decay_at
+      - ch4.augment
+      - ch4.automask_warmup
     outs:
       - runs/ch4/monodepth2
 
@@ -386,6 +399,145 @@ stages:
           cache: false
       - results/ch4/samples/monodepth2.npz:
           cache: false
+
+  # Chapter 4's instance-aware study (depthcast.experiments.ch4_instance): the frozen instance
+  # segmenter (Mask R-CNN from scratch on the renderer's labels; its mask quality), then ours
+  # (= ablation A7), A1-A6, Insta-DM- and ManyDepth-style, all trained on ch4.instance.train's
+  # budget and evaluated like the baseline; ours/A6 and Insta-DM also on the objects' true motion.
+  train_ch4_segmenter:
+    cmd: python -m depthcast ch4-segmenter
+    deps:
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/training
+      - data/synth/kitti
+    params:
+      - seed
+      - data.kitti_root
+      - ch4.instance.segmenter
+    metrics:
+      - results/ch4/segmenter/mask_quality.json:
+          cache: false
+    outs:
+      - runs/ch4_segmenter
+
+  train_ch4_instance:
+    foreach: [ours, A1, A2, A3, A4, A5, A6, insta_dm, manydepth]
+    do:
+      cmd: python -m depthcast train ch4_instance ${item}
+      deps:
+        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/experiments/ch4.py
+        - src/depthcast/models/instance_depth.py
+        - src/depthcast/models/instance_pose.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
+        - src/depthcast/models/manydepth.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/geometry
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/training
+        - data/synth/kitti
+        - runs/pretrain/resnet18/model.safetensors
+      params:
+        - seed
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+        - ch4.loss
+        - ch4.precision
+        - ch4.augment
+        - ch4.instance
+      outs:
+        - runs/ch4/${item}
+
+  evaluate_ch4_instance:
+    foreach:   # result name: run dir (A7 is ours)
+      ours: ours
+      A1: A1
+      A2: A2
+      A3: A3
+      A4: A4
+      A5: A5
+      A6: A6
+      A7: ours
+      insta_dm: insta_dm
+      manydepth: manydepth
+    do:
+      cmd: >-
+        python -m depthcast evaluate --chapter ch4 --model ${key} --family ch4_instance
+        --run-dir runs/ch4/${item}
+      deps:
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - data/synth/kitti
+        - src/depthcast/experiments/ch4_instance.py
+        - runs/ch4/${item}
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+        - ch4.instance
+      metrics:
+        - results/ch4/metrics/${key}.json:
+            cache: false
+      outs:
+        - results/ch4/per_image/${key}.csv:
+            cache: false
+        - results/ch4/samples/${key}.npz:
+            cache: false
+
+  # the instance poses against the renderer's true object motion (and against predicting none)
+  object_poses_ch4:
+    foreach: [ours, A6, insta_dm]
+    do:
+      cmd: python -m depthcast ch4-object-poses ${item}
+      deps:
+        - src/depthcast/evaluation/object_poses.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/claims/bootstrap.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/experiments/ch4_instance.py
+        - data/synth/kitti
+        - runs/ch4/${item}
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval.max_depth
+        - ch4.instance
+      metrics:
+        - results/ch4/object_poses/${item}.json:
+            cache: false
+      outs:
+        - results/ch4/object_poses/${item}.csv:
+            cache: false
 
   notebook_ch4:
     cmd: python -m depthcast notebook ch4

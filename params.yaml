@@ -343,6 +343,67 @@ ch4:
   lr_decay_at: 0.75
   augment: true
   automask_warmup: 100
+  instance:
+    masks: gt
+    max_instances: 8
+    min_instance_pixels: 16
+    ema_decay: 0.98
+    automask_warmup: 100
+    instance_warmup: 200
+    lr_decay_at: 0.75
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 600
+      checkpoint_every: 100
+      log_every: 25
+      num_workers: 0
+      device: cpu
+      deterministic: true
+    ours:
+      fpn:
+        backbone: resnet18
+        weights: runs/pretrain/resnet18/model.safetensors
+        channels: 64
+        repeats: 1
+      ego_width: 64
+      instance:
+        d_model: 128
+        heads: 4
+        ffn: 256
+        encoder_layers: 2
+        decoder_layers: 2
+    resnet_fpn: {}
+    larger_fpn:
+      channels: 128
+      repeats: 2
+    insta_dm:
+      encoder: resnet18
+      encoder_weights: runs/pretrain/resnet18/model.safetensors
+      pose_encoder: resnet18
+      pose_weights: runs/pretrain/resnet18/model.safetensors
+      object_encoder: resnet18
+      object_weights: runs/pretrain/resnet18/model.safetensors
+    manydepth:
+      encoder: resnet18
+      encoder_weights: runs/pretrain/resnet18/model.safetensors
+      pose_encoder: resnet18
+      pose_weights: runs/pretrain/resnet18/model.safetensors
+      num_bins: 32
+    segmenter:
+      height: 96
+      width: 320
+      train:
+        batch_size: 2
+        lr: 0.001
+        weight_decay: 0.0
+        max_steps: 320
+        checkpoint_every: 80
+        log_every: 20
+        num_workers: 0
+        device: cpu
+        deterministic: true
 bench:
   repeats: 5
   n_images: 8

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
 
 
 def _run(cmd, cwd, env, timeout=480):
@@ -51,7 +51,7 @@ def smoke_repo(tmp_path_factory):
     _run(["git", "init", "-q"], repo, env)
     _run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], repo, env)
     dvc = [sys.executable, "-m", "dvc"]
-    _run([*dvc, "repro"], repo, env)
+    _run([*dvc, "repro"], repo, env, timeout=1080)
     return repo, env, dvc
 
 
@@ -103,6 +103,17 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert baseline["_meta"]["family"] == "monodepth2" and baseline["all"]["abs_rel"] > 0
     table = (repo / "results/ch4/tables/tab_results.md").read_text()
     assert "measured here" in table and "thesis (reported)" in table
+    # chapter 4's instance-aware study: every model through the same evaluation, the object
+    # motions scored against the renderer's, the segmenter's mask quality, C4.1-C4.3 measured
+    for name in ("ours", "insta_dm", "manydepth", *(f"A{i}" for i in range(1, 8))):
+        result = json.loads((repo / f"results/ch4/metrics/{name}.json").read_text())
+        assert result["_meta"]["family"] in (name, "ours") and result["all"]["abs_rel"] > 0, name
+    assert json.loads((repo / "results/ch4/metrics/manydepth.json").read_text())["_meta"]["input_offsets"] == [-1, 0]
+    poses = json.loads((repo / "results/ch4/object_poses/ours.json").read_text())
+    assert poses["n_images"] > 0 and poses["n_pairs"] > 0
+    assert set(json.loads((repo / "results/ch4/segmenter/mask_quality.json").read_text())["per_class"]) == {
+        "car", "pedestrian", "cyclist"}
+    assert all(ledger[f"C4.{i}"]["verdict"] != "not measured yet" for i in range(1, 4))
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

@@ -87,6 +87,28 @@ def _train(args) -> int:
     return 0
 
 
+def _ch4_segmenter(args) -> int:
+    from depthcast.experiments import ch4_segmenter
+
+    p = load_params(args.params)
+    section = dict(p.ch4.instance.segmenter, kitti_root=str(p.data.root("kitti")), seed=p.seed)
+    quality = ch4_segmenter.train(section)
+    out = Path("results/ch4/segmenter") / ch4_segmenter.QUALITY_NAME   # the small copy kept in git
+    atomic_write_json(out, quality)
+    per_class = ", ".join(f"{c} {q['ap50']:.3f}" for c, q in quality["per_class"].items())
+    print(f"segmenter: mask AP@0.5 {per_class}; PQ {quality['pq']:.3f}; wrote {out}")
+    return 0
+
+
+def _ch4_object_poses(args) -> int:
+    from depthcast.evaluation import object_poses
+
+    p = load_params(args.params)
+    summary = object_poses.evaluate(args.model, p)
+    print(f"ch4/{args.model}: {summary}")
+    return 0
+
+
 def _pretrain(args) -> int:
     from depthcast.experiments import pretrain
 
@@ -183,7 +205,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="results/claims.json")
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
-    p.add_argument("chapter", choices=["ch4"])
+    p.add_argument("chapter", choices=["ch4", "ch4_instance"],
+                   help="ch4: the Monodepth2-style baseline; ch4_instance: ours, A1-A6, insta_dm, manydepth")
+    p.add_argument("model")
+    command("ch4-segmenter", _ch4_segmenter, "stage: train and score chapter 4's instance segmenter (Mask R-CNN)")
+    p = command("ch4-object-poses", _ch4_object_poses, "stage: score a chapter-4 model's object motions against "
+                "the renderer's into results/ch4/object_poses/MODEL.*")
     p.add_argument("model")
     p = command("bench", _bench, "run benchmarks/NAME.py, write results/bench/NAME.json")
     p.add_argument("name")

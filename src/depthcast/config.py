@@ -225,6 +225,31 @@ class Ch4Config(Section):
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1
     augment: bool                        # flip + colour jitter (thesis p = 0.5 / p = 1)
     automask_warmup: NonNegativeInt      # first steps without the auto-mask (0 = the thesis's objective throughout)
+    instance: Ch4InstanceConfig
+
+
+class Ch4InstanceConfig(Section):
+    """Chapter 4's instance-aware study: ours (= A7), A1-A6, Insta-DM- and ManyDepth-style.
+
+    The model sections are the options of their ``depthcast.models`` classes (``ours``:
+    ``InstanceDepthOptions``, ``insta_dm``: ``InstaDMOptions``, ``manydepth``: ``ManyDepthOptions``),
+    checked when a model is built; ``segmenter`` is ``experiments.ch4_segmenter.SegmenterStageConfig``.
+    """
+
+    masks: Literal["gt", "segmenter"]    # instance masks: the renderer's, or the frozen segmenter's
+    max_instances: PositiveInt           # per image, the largest first
+    min_instance_pixels: PositiveInt     # at the network size
+    ema_decay: Annotated[float, Field(ge=0, lt=1)]   # weight EMA (thesis 0.995); 0 = off
+    automask_warmup: NonNegativeInt
+    instance_warmup: NonNegativeInt      # first steps warped rigidly (the instance poses enter after)
+    lr_decay_at: Annotated[float, Field(gt=0, le=1)]
+    train: TrainConfig
+    ours: dict[str, Any]
+    resnet_fpn: dict[str, Any]           # A1's pyramid: overrides of ours.fpn
+    larger_fpn: dict[str, Any]           # A7's (= ours) pyramid: overrides of ours.fpn
+    insta_dm: dict[str, Any]
+    manydepth: dict[str, Any]
+    segmenter: dict[str, Any]
 
 
 class Ch3SegmenterConfig(Section):
@@ -503,7 +528,8 @@ def _ch4(name: str) -> dict:
         train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
                      num_workers=0, device="cpu", deterministic=True)
         return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
-                    lr_decay_at=0.75, augment=True, automask_warmup=1)
+                    lr_decay_at=0.75, augment=True, automask_warmup=1,
+                    instance=_ch4_instance(name))
     if name == "cpu":
         # from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): with 100 warm-up
         # steps the baseline passes the median-scaled constant by step 200 (AbsRel 0.25 vs 0.47 on
@@ -514,13 +540,64 @@ def _ch4(name: str) -> dict:
         # automask_warmup: with the mask from step 0 the pose network never finds the forward motion
         # (experiments/ch4.make_loss_fn); 100 unmasked steps are twice what it needed in a probe
         return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
-                    lr_decay_at=0.75, augment=True, automask_warmup=100)
+                    lr_decay_at=0.75, augment=True, automask_warmup=100,
+                    instance=_ch4_instance(name))
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
     return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=15 / 40,
-                augment=True, automask_warmup=0)
+                augment=True, automask_warmup=0, instance=_ch4_instance(name))
+
+
+def _ch4_instance(name: str) -> dict:
+    """Chapter 4's instance-aware study (``ch4.instance``); see experiments/ch4_instance.py."""
+    crops = CROPS_WEIGHTS if name != "paper" else None
+    nets = dict(encoder="resnet18", encoder_weights=crops, pose_encoder="resnet18", pose_weights=crops)
+    if name == "paper":
+        # thesis ch4: EfficientNet-b5 + BiFPN (256), 512-d instance tokens, EMA 0.995; the baseline's 40
+        # epochs of batch 2, here over the left-camera snippets (the masks are the segmenter's)
+        ours = dict(fpn=dict(backbone="efficientnet_b5", weights=None, channels=256, repeats=3), ego_width=256,
+                    instance=dict(d_model=512, heads=8, ffn=2048, encoder_layers=3, decoder_layers=3))
+        resnet_fpn, larger_fpn = dict(backbone="resnet18"), dict(backbone="efficientnet_b6")
+        train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 9_952, checkpoint_every=5000,
+                     log_every=100, num_workers=8, device="auto", deterministic=False)
+        segmenter = dict(height=192, width=640, train=dict(batch_size=4, lr=1e-3, weight_decay=0.0,
+                         max_steps=20_000, checkpoint_every=2000, log_every=100, num_workers=8, device="auto",
+                         deterministic=False))
+        return dict(masks="segmenter", max_instances=16, min_instance_pixels=64, ema_decay=0.995, automask_warmup=0,
+                    instance_warmup=0,
+                    lr_decay_at=15 / 40, train=train, ours=ours, resnet_fpn=resnet_fpn, larger_fpn=larger_fpn,
+                    insta_dm=dict(encoder="resnet18", pose_encoder="resnet18", object_encoder="resnet18"),
+                    manydepth=dict(num_bins=96), segmenter=segmenter)
+    # cpu / smoke: the crops-pretrained ResNet-18 is the base backbone (the only pre-trained
+    # encoder here), so A1 differs from A2-A4 only in reading the ego pose from the last stage;
+    # "a larger backbone" (A7 = ours) is the same ResNet-18 under a twice-wider, twice-deeper BiFPN
+    ours = dict(fpn=dict(backbone="resnet18", weights=crops, channels=64, repeats=1), ego_width=64,
+                instance=dict(d_model=128, heads=4, ffn=256, encoder_layers=2, decoder_layers=2))
+    if name == "smoke":
+        train = dict(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1,
+                     num_workers=0, device="cpu", deterministic=True)
+        seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1,
+                         num_workers=0, device="cpu", deterministic=True)
+        segmenter = dict(height=64, width=192, train=seg_train, max_train_images=8, max_eval_images=4)
+        warmup, instance_warmup, ema = 1, 1, 0.5
+    else:
+        # 600 steps of batch 4 at lr 2e-4 (benchmarks/ch4_convergence.py's lr-2e-4 run had passed
+        # the median-scaled constant by step 200 with batch 8), about 7-16 minutes per model on one
+        # thread; EMA 0.98 averages the last ~50 steps, as the thesis's 0.995 does a small share of
+        # its 400k. instance_warmup: the instance poses enter at step 200 (experiments/ch4_instance)
+        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=600, checkpoint_every=100, log_every=25,
+                     num_workers=0, device="cpu", deterministic=True)
+        seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=320, checkpoint_every=80, log_every=20,
+                         num_workers=0, device="cpu", deterministic=True)
+        segmenter = dict(height=96, width=320, train=seg_train)
+        warmup, instance_warmup, ema = 100, 200, 0.98
+    return dict(masks="gt", max_instances=8, min_instance_pixels=16, ema_decay=ema, automask_warmup=warmup,
+                instance_warmup=instance_warmup,
+                lr_decay_at=0.75, train=train, ours=ours, resnet_fpn={}, larger_fpn=dict(channels=128, repeats=2),
+                insta_dm=dict(nets, object_encoder="resnet18", object_weights=crops),
+                manydepth=dict(nets, num_bins=32), segmenter=segmenter)
 
 
 _EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,

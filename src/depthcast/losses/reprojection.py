@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from depthcast.geometry import invert_intrinsics, inverse_warp, scale_intrinsics
+from depthcast.geometry import instance_warp, invert_intrinsics, inverse_warp, scale_intrinsics
 from depthcast.losses.photometric import edge_aware_smoothness, photometric_error
 
 # Subtracted from the identity error so that a tie, up to float round-off (a static camera, a
@@ -40,7 +40,8 @@ class ObjectiveOptions:
 
 
 def reprojection_term(reprojection: torch.Tensor, identity: torch.Tensor | None,
-                      min_over_sources: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+                      min_over_sources: bool = True, keep: torch.Tensor | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
     """Combine per-source errors into the masked photometric loss ``mean(mu L_p)``.
 
     Args:
@@ -48,6 +49,9 @@ def reprojection_term(reprojection: torch.Tensor, identity: torch.Tensor | None,
         identity: ``(B, S, H, W)`` error of each *unwarped* source, or None (no auto-mask).
         min_over_sources: ``L_p = min_s reprojection`` (occlusion handling, thesis ch6);
             else the mean over sources.
+        keep: optional ``(B, 1, H, W)`` {0, 1} map of the pixels that count at all (ManyDepth's
+            consistency mask drops the others from the photometric term); the mean stays over
+            all pixels.
 
     Returns:
         ``(loss, mu)``: the scalar mean over pixels of ``mu * L_p``, and the ``(B, 1, H, W)``
@@ -57,6 +61,14 @@ def reprojection_term(reprojection: torch.Tensor, identity: torch.Tensor | None,
     """
     if identity is not None and identity.shape != reprojection.shape:
         raise ValueError(f"identity {tuple(identity.shape)} and reprojection {tuple(reprojection.shape)} differ")
+    if keep is not None:
+        _, mu = reprojection_term(reprojection, identity, min_over_sources)
+        keep = keep.to(reprojection.dtype)
+        if min_over_sources:
+            return (mu * keep * reprojection.min(dim=1, keepdim=True).values).mean(), mu * keep
+        per_source = (reprojection < identity).to(reprojection.dtype) if identity is not None \
+            else torch.ones_like(reprojection)
+        return (per_source * keep * reprojection).mean(), mu * keep
     if min_over_sources:
         best = reprojection.min(dim=1, keepdim=True).values
         if identity is None:
@@ -77,6 +89,10 @@ def self_supervised_loss(
     K: torch.Tensor,
     to_depth: Callable[[torch.Tensor], torch.Tensor],
     options: ObjectiveOptions = ObjectiveOptions(),
+    *,
+    instance_masks: torch.Tensor | None = None,
+    instance_poses: torch.Tensor | None = None,
+    exclude: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """``L = (1/l) sum_l [mu L_p + alpha_d / 2^l L_s]`` over the decoder's scales.
 
@@ -88,6 +104,12 @@ def self_supervised_loss(
         T_source_target: ``(B, S, 4, 4)`` target-to-source pose per source.
         K: ``(B, 3, 3)`` intrinsics of the full-resolution images.
         to_depth: maps a sigmoid output to depth (the decoder's ``D = 1 / (a sigma + b)``).
+        instance_masks: optional ``(B, N, H, W)`` disjoint masks of the target's instances; with
+            ``instance_poses`` ``(B, S, N, 4, 4)`` (``T_o^i`` per source, in the source frame) the
+            sources are warped piece-wise rigidly (thesis ch4 eq:iros_warping,
+            :func:`~depthcast.geometry.instance_warp`) instead of rigidly.
+        exclude: optional ``(B, 1, H, W)`` bool, pixels left out of the photometric term at
+            every scale (ManyDepth's consistency mask, where a separate loss supervises them).
 
     All sources of all images are warped in one batched call per scale; the identity errors
     (which do not depend on depth) are computed once, not once per scale.
@@ -96,6 +118,12 @@ def self_supervised_loss(
         ``(loss, logs)`` with the photometric and smoothness parts and the auto-mask's kept share.
     """
     B, S, _, H, W = sources.shape
+    if (instance_masks is None) != (instance_poses is None):
+        raise ValueError("instance_masks and instance_poses go together: give both or neither")
+    if instance_poses is not None and (instance_poses.shape[:2] != (B, S) or instance_masks.shape[0] != B
+                                       or instance_poses.shape[2] != instance_masks.shape[1]):
+        raise ValueError(f"instance_poses must be (B, S, N, 4, 4) = ({B}, {S}, N, 4, 4) for masks (B, N, H, W), "
+                         f"got {tuple(instance_poses.shape)} and {tuple(instance_masks.shape)}")
     if len(disps) < options.scales:
         raise ValueError(f"{options.scales} scales requested but the decoder gave {len(disps)}")
     flat_sources = sources.flatten(0, 1)
@@ -124,9 +152,21 @@ def self_supervised_loss(
                 photometric_error(tgt_rep, src, options.ssim_alpha).view(B, S, *size) - IDENTITY_TIE_BREAK
                 if options.automask else None)
         depth = to_depth(disp_for_warp).repeat_interleave(S, dim=0)
-        warped, _ = inverse_warp(src, depth, flat_T, K_rep, padding="border", K_inv=invert_intrinsics(K_rep))
+        if instance_masks is None:
+            warped, _ = inverse_warp(src, depth, flat_T, K_rep, padding="border", K_inv=invert_intrinsics(K_rep))
+        else:  # each (image, source) pair: the image's masks, that source's instance poses
+            masks = instance_masks.float()
+            if masks.shape[-2:] != size:
+                masks = F.interpolate(masks, size=size, mode="nearest")
+            warped, _ = instance_warp(src, depth, flat_T, K_rep, masks.repeat_interleave(S, dim=0),
+                                      instance_poses.flatten(0, 1), padding="border", K_inv=invert_intrinsics(K_rep))
         reprojection = photometric_error(tgt_rep, warped, options.ssim_alpha).view(B, S, *size)
-        term, mu = reprojection_term(reprojection, identity_cache[size], options.min_reprojection)
+        keep = None
+        if exclude is not None:
+            keep = (~exclude.bool()).float()
+            if keep.shape[-2:] != size:
+                keep = F.interpolate(keep, size=size, mode="nearest")
+        term, mu = reprojection_term(reprojection, identity_cache[size], options.min_reprojection, keep)
         photometric = photometric + term
         image_at_scale = target if disp.shape[-2:] == (H, W) else F.interpolate(target, size=disp.shape[-2:],
                                                                                 mode="area")

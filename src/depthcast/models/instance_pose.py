@@ -83,12 +83,15 @@ class InstancePoseHead(nn.Module):
         self.frame_embedding = nn.Parameter(torch.zeros(num_sources + 1, o.d_model))
         nn.init.normal_(self.frame_embedding, std=0.02)
         self.box_embed = nn.Linear(4, o.d_model) if o.box_embedding else None
+        # pre-norm layers leave their residual stream unnormalised: the final LayerNorms keep the
+        # memory and the decoded tokens at unit scale (without them the pose outputs grew 30-fold
+        # within 25 steps of training and the instance warps ran the objects out of the image)
         self.encoder = nn.TransformerEncoder(
             nn.TransformerEncoderLayer(o.d_model, o.heads, o.ffn, o.dropout, batch_first=True, norm_first=True),
-            o.encoder_layers, enable_nested_tensor=False)
+            o.encoder_layers, norm=nn.LayerNorm(o.d_model), enable_nested_tensor=False)
         self.decoder = nn.TransformerDecoder(
             nn.TransformerDecoderLayer(o.d_model, o.heads, o.ffn, o.dropout, batch_first=True, norm_first=True),
-            o.decoder_layers)
+            o.decoder_layers, norm=nn.LayerNorm(o.d_model))
         self.out = nn.Linear(o.d_model, 6 * num_sources)
 
     def forward(self, target: Sequence[torch.Tensor], sources: Sequence[Sequence[torch.Tensor]],

@@ -19,6 +19,7 @@ from depthcast.errors import UserError
 # family name -> "module:loader"; a chapter adds its families here.
 FAMILIES: dict[str, str] = {
     "monodepth2": "depthcast.experiments.ch4:load_monodepth2",
+    "ch4_instance": "depthcast.experiments.ch4_instance:load_trained",   # ours, A1-A7, insta_dm, manydepth
     "train_mean": "depthcast.evaluation.references:load_train_mean",
     "train_mean_scaled": "depthcast.evaluation.references:load_train_mean_scaled",
     "copy_last_scan_0.5s": "depthcast.evaluation.references:load_copy_last_scan_05",

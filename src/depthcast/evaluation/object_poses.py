@@ -1,0 +1,159 @@
+"""Chapter 4's quality bar for instance poses: predicted object motion against the renderer's.
+
+For every left test image of the Eigen split whose neighbours ``t-1``, ``t+1`` exist, the model
+sees the target, both sources and the target's instances (the renderer's masks, as in training)
+and predicts, per instance and source, the rigid motion ``T_o^i`` that acts on points already
+moved into the source camera by the ego pose (eq:iros_warping, the order ``T_o^i T_s_t``).
+
+The true motion in that frame: a point fixed to the object is ``X_obj = T_wo(t)^-1 T_wc(t) X_t``
+and is seen from the source camera at ``T_wc(s)^-1 T_wo(s) X_obj``; with the ego pose
+``T_s_t = T_wc(s)^-1 T_wc(t)`` this gives ``T_o = T_wc(s)^-1 T_wo(s) T_wo(t)^-1 T_wc(s)`` (the
+identity for a parked car). Self-supervised translations have the depth's unknown scale: each
+image's predicted translations are multiplied by its depth median ratio (dense GT median over
+predicted median, the evaluation's median scaling), so they are in metres.
+
+Reported per instance: the translation error ``|s t_pred - t_gt|`` and that of predicting no
+object motion (``|t_gt|``), for moving and for parked instances separately. Written to
+``results/ch4/object_poses/<name>.{json,csv}``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm import tqdm
+
+from depthcast.claims.bootstrap import bootstrap_mean
+from depthcast.data.formats import synth_gt
+from depthcast.data.kitti_frames import sequence_name
+from depthcast.errors import UserError
+from depthcast.evaluation.depth import Drives, item_id, read_test_split
+from depthcast.experiments import ch4_instance as ci
+from depthcast.io import atomic_write_json, atomic_write_text
+
+RESULTS = Path("results")
+#: models with instance poses, and their run dirs (A7 is ours)
+MODELS = {"ours": "ours", "A6": "A6", "insta_dm": "insta_dm"}
+BATCH = 8
+
+
+def true_object_motion(T_wc_s: np.ndarray, T_wo_t: np.ndarray, T_wo_s: np.ndarray) -> np.ndarray:
+    """``T_o = T_wc(s)^-1 T_wo(s) T_wo(t)^-1 T_wc(s)``: the object's motion from t to s, acting on
+    points in the source camera frame (module doc)."""
+    return np.linalg.inv(T_wc_s) @ T_wo_s @ np.linalg.inv(T_wo_t) @ T_wc_s
+
+
+def load_model(name: str, params) -> torch.nn.Module:
+    from safetensors.torch import load_file
+
+    if name not in MODELS:
+        raise UserError(f"object poses: {name!r} predicts none; choose one of {', '.join(MODELS)}")
+    run_dir = ci.RUNS / MODELS[name]
+    weights = run_dir / ci.WEIGHTS_NAME
+    if not weights.is_file():
+        raise FileNotFoundError(f"{weights}: no trained weights (run train_ch4_instance@{MODELS[name]} first)")
+    model = ci.build_model(params.ch4, json.loads((run_dir / ci.MODEL_INFO).read_text())["name"])
+    model.load_state_dict(load_file(weights))
+    return model.eval()
+
+
+def _predict(model, name: str, batch: dict[str, torch.Tensor], inst: ci.Instances) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(instance_poses (B, N, S, 4, 4), depth (B, 1, H, W))`` of the model."""
+    t, s_pos = 1, [0, 2]
+    images, K = batch["image"], batch["K"]
+    with torch.no_grad():
+        if name == "insta_dm":
+            both = inst.source_valid & inst.valid[:, None]
+            out = model(images[:, t], images[:, s_pos], K, inst.masks.float(), inst.source_masks.float(), both,
+                        ci.SOURCE_IS_EARLIER)
+        else:
+            out = model(images[:, t], images[:, s_pos], inst.boxes, inst.valid)
+    return out.instance_poses.float(), out.depths[0].float()
+
+
+def _median_ratio(gt: np.ndarray, pred: np.ndarray, max_depth: float) -> float:
+    valid = (gt > 0) & (gt < max_depth)
+    return float(np.median(gt[valid]) / np.median(pred[valid])) if valid.any() else float("nan")
+
+
+def evaluate(name: str, params, results: Path = RESULTS, progress: bool = True) -> dict[str, Any]:
+    """Score ``name``'s instance motions on the test split; writes and returns the summary."""
+    import cv2
+
+    model = load_model(name, params)
+    root = params.data.root("kitti")
+    frames = ci.InstanceKittiFrames(root, params.data.height, params.data.width)
+    drives = Drives(root)
+    entries = [e for e in read_test_split(root) if e.cam == 2 and synth_gt.has_synth_gt(drives(e.folder).path)]
+    entries = [e for e in entries if e.frame - 1 >= 0 and e.frame + 1 in set(drives(e.folder).frame_ids(2))]
+    if not entries:
+        raise UserError("object poses: no left test image with synthetic GT and both neighbours")
+    inst_cfg = params.ch4.instance
+    rows: list[dict[str, Any]] = []
+    tables: dict[str, tuple[dict, np.ndarray]] = {}
+    for k in tqdm(range(0, len(entries), BATCH), desc=f"object poses {name}", unit="batch", disable=not progress):
+        batch_entries = entries[k:k + BATCH]
+        snippets = [[frames(sequence_name(e.folder, 2), e.frame + o) for o in (-1, 0, 1)] for e in batch_entries]
+        batch = {
+            "image": torch.stack([torch.stack([torch.from_numpy(f["image"]).permute(2, 0, 1).float() / 255
+                                               for f in snip]) for snip in snippets]),
+            "K": torch.stack([torch.from_numpy(snip[1]["K"]) for snip in snippets]),
+        }
+        ids = torch.stack([torch.stack([torch.from_numpy(f["instance"]).long() for f in snip]) for snip in snippets])
+        inst = ci.instances_from_ids(ids[:, 1], ids[:, [0, 2]], inst_cfg.max_instances, inst_cfg.min_instance_pixels)
+        poses, depth = _predict(model, name, batch, inst)
+        for b, e in enumerate(batch_entries):
+            drive = drives(e.folder)
+            if e.folder not in tables:
+                tables[e.folder] = (synth_gt.read_objects(drive.path), synth_gt.read_camera_poses(drive.path))
+            objects, T_wc = tables[e.folder]
+            gt = synth_gt.read_dense_depth(drive.path, e.frame, 2)
+            pred = cv2.resize(depth[b, 0].numpy(), (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
+            scale = _median_ratio(gt, pred, params.eval.max_depth)
+            for n in range(inst.ids.shape[1]):
+                if not inst.valid[b, n]:
+                    continue
+                track = int(inst.ids[b, n]) % ci.INSTANCE_ID_BASE
+                for j, offset in enumerate((-1, 1)):
+                    s = e.frame + offset
+                    obj_t, obj_s = objects.get(e.frame, {}).get(track), objects.get(s, {}).get(track)
+                    if obj_t is None or obj_s is None or not inst.source_valid[b, j, n]:
+                        continue
+                    T_gt = true_object_motion(T_wc[s], obj_t["T_world_obj"], obj_s["T_world_obj"])
+                    t_pred = poses[b, n, j, :3, 3].numpy().astype(np.float64) * scale
+                    t_gt = T_gt[:3, 3]
+                    rows.append({
+                        "item": item_id(e), "track": track, "class": obj_t["class"], "moving": obj_t["moving"],
+                        "source_offset": offset, "pixels": int(inst.masks[b, n].sum()), "scale": scale,
+                        **{f"gt_t{c}": float(v) for c, v in zip("xyz", t_gt)},
+                        **{f"pred_t{c}": float(v) for c, v in zip("xyz", t_pred)},
+                        "error_m": float(np.linalg.norm(t_pred - t_gt)),
+                        "zero_motion_error_m": float(np.linalg.norm(t_gt)),
+                    })
+    table = pd.DataFrame(rows)
+    summary: dict[str, Any] = {"model": name, "n_images": len(entries), "n_pairs": len(table)}
+    parts = (("moving", table[table.moving]), ("parked", table[~table.moving])) if len(table) else ()
+    for label, part in parts:
+        diff = (part.error_m - part.zero_motion_error_m).to_numpy()
+        interval = bootstrap_mean(diff) if len(diff) > 1 else None
+        summary[label] = {
+            "n": int(len(part)),
+            "mean_error_m": float(part.error_m.mean()), "median_error_m": float(part.error_m.median()),
+            "mean_zero_motion_error_m": float(part.zero_motion_error_m.mean()),
+            "median_zero_motion_error_m": float(part.zero_motion_error_m.median()),
+            "mean_difference_m": float(diff.mean()) if len(diff) else float("nan"),
+            "difference_ci95_m": [interval.low, interval.high] if interval else None,
+            "share_better_than_zero": float((diff < 0).mean()) if len(diff) else float("nan"),
+        }
+    out = results / "ch4" / "object_poses"
+    buf = io.StringIO()
+    table.to_csv(buf, index=False, float_format="%.6g")
+    atomic_write_text(out / f"{name}.csv", buf.getvalue())
+    atomic_write_json(out / f"{name}.json", summary)
+    return summary
