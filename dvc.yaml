@@ -428,12 +428,16 @@ stages:
     outs:
       - runs/ch4_segmenter
 
+  # With ch4.instance.masks: segmenter (the thesis's set-up) these read the frozen segmenter:
+  # then add runs/ch4_segmenter to their deps (left out so that the default, the renderer's
+  # masks, does not retrain nine models whenever the segmenter changes).
   train_ch4_instance:
     foreach: [ours, A1, A2, A3, A4, A5, A6, insta_dm, manydepth]
     do:
       cmd: python -m depthcast train ch4_instance ${item}
       deps:
         - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/experiments/ch4_masks.py
         - src/depthcast/experiments/ch4.py
         - src/depthcast/models/instance_depth.py
         - src/depthcast/models/instance_pose.py

@@ -230,3 +230,28 @@ def test_instance_poses_enter_after_their_warmup(tiny_cfg):
 
     assert not head_gets_gradient(0)      # rigid warp: the instance poses are not used yet
     assert head_gets_gradient(1)
+
+
+# ------------------------------------------------------------------------------ segmenter masks
+def test_segmenter_detections_are_matched_to_the_target_instances_by_iou():
+    from depthcast.experiments.ch4_masks import instances_from_masks
+
+    def box(y0, y1, x0, x1):
+        m = torch.zeros(H, W, dtype=torch.bool)
+        m[y0:y1, x0:x1] = True
+        return m
+
+    car, person = box(2, 12, 10, 30), box(20, 30, 60, 66)
+    target = [(torch.stack([person, car]), torch.tensor([0.6, 0.9]))]
+    # source t-1: the car moved 2 px and a false detection elsewhere; source t+1: only the person
+    earlier = [(torch.stack([box(0, 6, 80, 90), box(2, 12, 12, 32)]), torch.tensor([0.8, 0.7]))]
+    later = [(torch.stack([box(20, 30, 61, 67)]), torch.tensor([0.5]))]
+    inst = instances_from_masks(target, [earlier, later], n_max=4)
+    assert inst.valid.tolist() == [[True, True]]
+    assert torch.equal(inst.masks[0, 0], car) and torch.equal(inst.masks[0, 1], person)   # by score
+    assert inst.source_valid.tolist() == [[[True, False], [False, True]]]
+    assert torch.equal(inst.source_masks[0, 0, 0], box(2, 12, 12, 32))
+    assert torch.equal(inst.source_masks[0, 1, 1], box(20, 30, 61, 67)) and not inst.source_masks[0, 0, 1].any()
+    empty = instances_from_masks([(torch.zeros(0, H, W, dtype=torch.bool), torch.zeros(0))],
+                                 [earlier], n_max=4)
+    assert empty.masks.shape == (1, 0, H, W) and empty.source_masks.shape == (1, 1, 0, H, W)

@@ -16,10 +16,10 @@ the forward passes and the loss wiring:
   consistency loss inside it.
 
 Instance masks (``ch4.instance.masks``): ``gt``, the renderer's instance ids (matched across
-frames by their track id). ``segmenter``, the frozen Mask R-CNN of stage ``train_ch4_segmenter``,
-is the thesis's set-up; it is trained and scored, but not yet wired into these trainings (a clear
-error says so). An exponential moving average of the weights (thesis set-up: decay 0.995) is
-what is saved and evaluated; the raw weights are kept beside it.
+frames by their track id), or ``segmenter``, the thesis's set-up: the frozen Mask R-CNN of stage
+``train_ch4_segmenter`` on every frame, matched across frames by mask IoU
+(:mod:`depthcast.experiments.ch4_masks`). An exponential moving average of the weights (thesis
+set-up: decay 0.995) is what is saved and evaluated; the raw weights are kept beside it.
 """
 
 from __future__ import annotations
@@ -293,8 +293,11 @@ def train(params: Params, name: str, run_dir: Path | None = None, validate_every
     cfg = params.ch4
     if name not in MODELS:
         raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of {', '.join(MODELS)}")
-    if cfg.instance.masks != "gt" and name != "manydepth":
-        raise ConfigurationError("ch4.instance.masks = 'segmenter' is not wired into training yet; use 'gt'")
+    segment = None
+    if cfg.instance.masks == "segmenter" and name != "manydepth":   # ManyDepth needs no instances
+        from depthcast.experiments.ch4_masks import SegmenterInstances
+
+        segment = SegmenterInstances(params)
     torch.manual_seed(params.seed)
     model = build_model(cfg, name)
     dataset = training_set(params, cfg, with_instances=name != "manydepth")
@@ -307,7 +310,7 @@ def train(params: Params, name: str, run_dir: Path | None = None, validate_every
     run_dir = Path(run_dir or RUNS / name)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / MODEL_INFO, {"name": name, "variant": OURS_VARIANT if name == "ours" else name})
-    loss_fn = make_loss_fn(name, cfg)
+    loss_fn = make_loss_fn(name, cfg, segment)
     ema = WeightAverage(model, cfg.instance.ema_decay) if cfg.instance.ema_decay > 0 else None
     every = validate_every if validate_every is not None else max(train_cfg.checkpoint_every, 1)
     validation = TrainValidation(params)
