@@ -123,13 +123,14 @@ def _c4_2(root: Path) -> ClaimResult:
 
 @claim("C4.3", "ch4", "The ego-pose head is sensitive to its input feature level (P4 best).")
 def _c4_3(root: Path) -> ClaimResult:
-    # tab:ablations A2-A4 differ only in the ego-pose input (P16, P8, P4; separate pose backbone);
-    # the thesis's ranking is P4 < P8 < P16 in AbsRel
+    # tab:ablations A2-A4 differ only in the ego-pose input (P16, P8, P4; separate pose backbone):
+    # "P4 best" is A4 against each of the other two (the thesis also has P8 before P16; the
+    # notebook's tab:ablations shows that order)
     return all_of([
         paired_improvement(root, per_image("ch4", "A3"), per_image("ch4", "A4"), ["abs_rel"],
                            extra="(A4, ego pose from P4, against A3, from P8)"),
-        paired_improvement(root, per_image("ch4", "A2"), per_image("ch4", "A3"), ["abs_rel"],
-                           extra="(A3, P8, against A2, P16)"),
+        paired_improvement(root, per_image("ch4", "A2"), per_image("ch4", "A4"), ["abs_rel"],
+                           extra="(A4, P4, against A2, P16)"),
     ])
 
 
