@@ -551,9 +551,42 @@ stages:
       - results/ch4/metrics/monodepth2.json
       - results/ch4/metrics/train_mean.json
       - results/ch4/metrics/train_mean_scaled.json
+      - results/ch4/metrics/ours.json
+      - results/ch4/metrics/insta_dm.json
+      - results/ch4/metrics/manydepth.json
+      - results/ch4/metrics/A1.json
+      - results/ch4/metrics/A2.json
+      - results/ch4/metrics/A3.json
+      - results/ch4/metrics/A4.json
+      - results/ch4/metrics/A5.json
+      - results/ch4/metrics/A6.json
+      - results/ch4/metrics/A7.json
+      - results/ch4/per_image/monodepth2.csv
+      - results/ch4/per_image/ours.csv
+      - results/ch4/per_image/insta_dm.csv
+      - results/ch4/per_image/manydepth.csv
+      - results/ch4/per_image/A2.csv
+      - results/ch4/per_image/A3.csv
+      - results/ch4/per_image/A4.csv
+      - results/ch4/per_image/A5.csv
+      - results/ch4/per_image/A6.csv
       - results/ch4/samples/monodepth2.npz
+      - results/ch4/samples/manydepth.npz
+      - results/ch4/samples/insta_dm.npz
+      - results/ch4/samples/ours.npz
+      - results/ch4/object_poses/ours.json
+      - results/ch4/object_poses/ours.csv
+      - results/ch4/object_poses/A6.json
+      - results/ch4/object_poses/A6.csv
+      - results/ch4/object_poses/insta_dm.json
+      - results/ch4/object_poses/insta_dm.csv
+      - results/ch4/segmenter/mask_quality.json
       - runs/ch4/monodepth2
       - src/depthcast/report
+      - src/depthcast/experiments/ch4_instance.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/claims/bootstrap.py
+      - src/depthcast/metrics/depth.py
     params:
       - data.height
       - data.width

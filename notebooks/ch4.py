@@ -8,52 +8,93 @@
 # ---
 
 # %% [markdown]
-# # Chapter 4 — self-supervised monocular depth: the Monodepth2-style baseline
+# # Chapter 4 — self-supervised monocular depth: the baseline and the instance-aware method
 #
-# The shared depth core of chapters 4–6, trained end to end on the (synthetic) KITTI Eigen–Zhou
-# split and evaluated on the Eigen-style test split with the full protocol of DESIGN §5: all
-# points, static and dynamic points, their per-category mean, and distance ranges. The
-# instance-aware method of the chapter and its ablations join these tables later.
+# Chapter 4 relaxes the rigid-scene assumption of self-supervised depth: the source frames are
+# warped with the ego pose *and* one piece-wise rigid pose per dynamic instance
+# (eq:iros_warping). This notebook renders the chapter's study from the pipeline's measured
+# results on the (synthetic) KITTI Eigen split: the Monodepth2-style baseline, the
+# instance-aware model ("ours", = ablation A7), its ablations A1–A6, and Insta-DM- and
+# ManyDepth-style re-implementations, all scored with the full protocol of DESIGN §5 (all,
+# static and dynamic points, their per-category mean, distance ranges); then the instance poses
+# against the renderer's true object motion, the frozen instance segmenter's mask quality and
+# the depth network's test-time speed.
 #
-# Everything here is read from the pipeline's results: `results/ch4/metrics/*.json` (stage
-# `evaluate_ch4_<model>`), the per-image samples, the training curves of `runs/ch4/monodepth2`
-# (stage `train_ch4_monodepth2`), and the convergence study and speed benchmark under
-# `results/bench/` (run by hand: `python -m depthcast bench ch4_convergence`, `... ch4_train_step`).
+# **How this differs from the thesis's set-up** (stated again beside each table): the world is
+# synthetic (KITTI-like drives rendered with exact depth, instance ids and object motion), the
+# input is the `cpu` preset's resolution, backbones are small (a ResNet-18 pre-trained on the
+# synthetic crops, under a BiFPN, instead of EfficientNet-b5/b6 from ImageNet and Cityscapes),
+# and the budgets are a few hundred steps instead of 20–40 epochs. The instance-study models are
+# trained on the left camera only (the renderer's instance labels exist for camera 2), on a
+# smaller budget than the baseline. The instance masks are named by `ch4.instance.masks`.
+#
+# Everything is read from result files under `results_root` (default `results/`):
+# `ch4/metrics/*.json`, `ch4/per_image/*.csv`, `ch4/samples/*.npz` (stages `evaluate_ch4_*`),
+# `ch4/object_poses/*` (stage `object_poses_ch4`), `ch4/segmenter/mask_quality.json` (stage
+# `train_ch4_segmenter`), and the benchmarks under `bench/` (run by hand; each may be missing).
+# The baseline's training curves come from `runs/ch4/monodepth2`.
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
 out_root = "results"
+results_root = "results"  # where the result files are read from
 
 # %%
-import csv
 import json
+import warnings
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from IPython.display import Markdown, display
+from IPython.display import HTML, Markdown, display
 from matplotlib.colors import LogNorm
 
+from depthcast.claims.bootstrap import bootstrap_mean
 from depthcast.config import load_params
 from depthcast.metrics.depth import METRICS
 from depthcast.report.figures import apply_style, save_figure
-from depthcast.report.tables import MEASURED, SOURCE, THESIS, load_reference, write_table
+from depthcast.report.tables import (MEASURED, SOURCE, THESIS, label_to_name, load_reference, with_sources,
+                                     write_table)
+
+with warnings.catch_warnings():  # tqdm.auto's notice (through timm) that the kernel has no widgets
+    warnings.simplefilter("ignore")
+    from depthcast.experiments.ch4_instance import OURS_VARIANT, ours_options
+    from depthcast.models.instance_depth import VARIANTS
 
 params = load_params(params_path)
 apply_style()
 CHAPTER = "ch4"
 OUT = Path(out_root)
-RESULTS = Path("results")
+RESULTS = Path(results_root)
 COLS = [m.name for m in METRICS]
 LABELS = {m.name: m.label for m in METRICS}
+ERRORS = ["abs_rel", "sq_rel", "rmse", "rmse_log"]   # the columns of tab:staticVSdynamic / tab:ablations
+
+
+def result(rel: str) -> Path:
+    """A result file under ``results_root``; a clear error names the stage that writes it."""
+    path = RESULTS / rel
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: missing — run its pipeline stage first (see the notebook's intro)")
+    return path
+
+
+def read_json(rel: str) -> dict:
+    return json.loads(result(rel).read_text())
+
+
 # the baseline and the two trivial references, as named by their evaluation stages
 INIT = ("encoders pre-trained on the synthetic crops" if params.ch4.model.encoder_weights
         else "encoders from scratch")
 MODELS = {"monodepth2": f"Monodepth2-style ({INIT})",
           "train_mean_scaled": "train-set mean, median-scaled (= per-image GT median)",
           "train_mean": "train-set mean (metric, no scaling)"}
-metrics = {m: json.loads((RESULTS / CHAPTER / "metrics" / f"{m}.json").read_text()) for m in MODELS}
+# the instance study (A7 is the same run as ours, evaluated under both names)
+INSTANCE = {"ours": f"Ours (= {OURS_VARIANT})", "insta_dm": "Insta-DM-style", "manydepth": "ManyDepth-style"}
+ABLATIONS = tuple(VARIANTS)
+NAMES = {**INSTANCE, "monodepth2": "Monodepth2-style", **{a: a for a in ABLATIONS}}
+metrics = {m: read_json(f"{CHAPTER}/metrics/{m}.json") for m in (*MODELS, *INSTANCE, *ABLATIONS)}
 
 
 def show(fig, label: str) -> None:
@@ -65,10 +106,39 @@ def show(fig, label: str) -> None:
 def table(df: pd.DataFrame, label: str, caption: str) -> None:
     write_table(df, CHAPTER, label, caption, root=OUT)
     display(Markdown(f"**{label}** — {caption}"))
-    display(df.style.format(precision=3, na_rep="–").hide(axis="index"))
+    # fixed element ids and an HTML object (not a Styler, whose repr holds its address): reruns give identical files
+    styler = df.style.format(precision=3, na_rep="–").hide(axis="index").set_uuid(label_to_name(label))
+    display(HTML(styler.to_html()))
 
 
 p4 = params.ch4
+inst = p4.instance
+MASKS = {"gt": "the renderer's instance masks (ground truth)",
+         "segmenter": "the frozen instance segmenter's masks"}[inst.masks]
+MASKS_SHORT = {"gt": "renderer (GT)", "segmenter": "segmenter"}[inst.masks]
+# training budgets (steps × batch, cameras): the baseline trains on both cameras' snippets, the
+# instance study on the left camera only (experiments/ch4_instance.py)
+BUDGET = {"monodepth2": f"{p4.train.max_steps}×{p4.train.batch_size}, both cameras",
+          **{m: f"{inst.train.max_steps}×{inst.train.batch_size}, left camera" for m in (*INSTANCE, *ABLATIONS)}}
+RESOLUTION = f"{params.data.width}x{params.data.height}"
+n_images = {m: metrics[m]["_meta"]["n_images"] for m in metrics}
+if len(set(n_images.values())) > 1:
+    display(Markdown(f"**Note:** the models were scored on different numbers of test images: {n_images}."))
+
+
+def describe(name: str) -> dict[str, str]:
+    """The descriptive columns of tab:ablations for ``name`` (A1..A7, ours), from the params and VARIANTS."""
+    o = ours_options(p4, name)
+    f = o.fpn
+    backbone = f"{f.backbone} ({'crops-pretrained' if f.weights else 'from scratch'}) + BiFPN {f.channels}×{f.repeats}"
+    pose = o.pose_fpn or f
+    return {"backbone": backbone,
+            "ego-pose input": f"P{o.ego_level}" + (" (last stage)" if o.ego_level == 32 else ""),
+            "shared backbone": "yes" if o.shared_backbone else f"no ({pose.backbone} + BiFPN {pose.channels}×{pose.repeats})",
+            "piece-wise rigid pose": "yes" if o.piecewise else "no"}
+
+
+ours_desc = describe("ours")
 display(Markdown(
     f"Configuration (params `ch4`): encoder **{p4.model.encoder}** (weights: "
     f"{p4.model.encoder_weights or 'none, trained from scratch'}), separate pose encoder {p4.model.pose_encoder}, "
@@ -80,23 +150,405 @@ display(Markdown(
     f"{'on' if p4.loss.automask else 'off'}"
     f"{f' after {p4.automask_warmup} warm-up steps without it' if p4.loss.automask and p4.automask_warmup else ''}. Depth D = 1/(aσ+b) in [{p4.model.min_depth}, {p4.model.max_depth}]. "
     f"Evaluation: {metrics['monodepth2']['_meta']['gt']} GT, crop {params.eval.crop}, "
-    f"{metrics['monodepth2']['_meta']['n_images']} test images."))
+    f"{metrics['monodepth2']['_meta']['n_images']} test images.\n\n"
+    f"Instance study (params `ch4.instance`): instance masks **{inst.masks}** ({MASKS}), at most "
+    f"{inst.max_instances} instances per image of at least {inst.min_instance_pixels} pixels; "
+    f"{inst.train.max_steps} steps of batch {inst.train.batch_size} on the left camera, lr {inst.train.lr:g} "
+    f"(×0.1 after {inst.lr_decay_at:.0%}), weight EMA {inst.ema_decay:g}"
+    f"{f', {inst.automask_warmup} warm-up steps without the auto-mask' if inst.automask_warmup else ''}. "
+    f"Ours (= {OURS_VARIANT}): {ours_desc['backbone']}, ego pose from {ours_desc['ego-pose input']}, "
+    f"shared backbone: {ours_desc['shared backbone']}, piece-wise rigid instance poses: "
+    f"{ours_desc['piece-wise rigid pose']} (transformer d={inst.ours['instance']['d_model']}, "
+    f"{inst.ours['instance']['encoder_layers']}+{inst.ours['instance']['decoder_layers']} layers). "
+    f"Thesis: EfficientNet-b6 + BiFPN 256, 40 epochs of batch 2 (ablations 20 epochs), EfficientPS masks."))
 
 # %% [markdown]
-# ## tab:results — the baseline beside the thesis's Monodepth2 row
+# ## tab:results — all methods, all points
 #
-# Measured rows come from the synthetic world at the `cpu` preset's resolution and training
-# budget; the thesis's rows are real KITTI at 640×192 with ImageNet-initialised encoders and
-# 20 epochs. They are put side by side for orientation, not as a like-for-like comparison.
+# Every measured method beside the thesis's table. Measured rows come from the synthetic world
+# at the `cpu` preset's resolution and budgets (column *training*: steps × batch); the thesis's
+# rows are real KITTI (ours: 640×192, ImageNet-initialised encoders, 40 epochs). They are
+# side by side for orientation, not as a like-for-like comparison. *Supervision* follows the
+# thesis: M raw images, S semantic/instance masks, TS teacher-student; the *instance masks*
+# column says which masks the measured M+S rows were trained with. The ManyDepth-style network
+# sees (t−1, t) at test time, the others t only.
 
 # %%
+SUPERVISION = {"monodepth2": "M", "manydepth": "M+TS", "insta_dm": "M+S", "ours": "M+S"}
+measured = pd.DataFrame([
+    {"method": NAMES.get(m) or MODELS[m], "supervision": SUPERVISION.get(m, "–"),
+     "instance masks": MASKS_SHORT if SUPERVISION.get(m) == "M+S" else "–", "training": BUDGET.get(m, "–"),
+     "resolution": RESOLUTION, **{k: metrics[m]["all"][k] for k in COLS}}
+    for m in ("ours", "insta_dm", "manydepth", "monodepth2", "train_mean_scaled", "train_mean")])
 reference = load_reference(CHAPTER, "tab:results")
-measured = pd.DataFrame([{"method": MODELS[m], "resolution": f"{params.data.width}x{params.data.height}",
-                          **{k: metrics[m]["all"][k] for k in COLS}} for m in MODELS])
-reported = reference[reference["method"] == "Monodepth2"][["method", "resolution", *COLS]]
-rows = pd.concat([measured.assign(**{SOURCE: MEASURED}), reported.assign(**{SOURCE: THESIS})], ignore_index=True)
-rows = rows[[SOURCE, "method", "resolution", *COLS]].rename(columns=LABELS)
-table(rows, "tab:results", "KITTI Eigen split, all points with GT; monocular rows median-scaled per image.")
+rows = with_sources(measured, reference[["method", "supervision", "resolution", *COLS]])
+rows = rows.fillna({"instance masks": "–", "training": "–"})
+rows = rows[[SOURCE, "method", "supervision", "instance masks", "training", "resolution", *COLS]].rename(columns=LABELS)
+offsets = metrics["manydepth"]["_meta"].get("input_offsets")
+table(rows, "tab:results",
+      f"KITTI Eigen split (measured: the synthetic stand-in), all points with GT; monocular rows median-scaled "
+      f"per image. Measured instance-study rows: {inst.train.max_steps}×{inst.train.batch_size} steps on the left "
+      f"camera with {MASKS}; Monodepth2-style: {p4.train.max_steps}×{p4.train.batch_size} on both cameras. "
+      f"ManyDepth-style test input offsets {offsets}. Thesis rows: real KITTI at their own resolutions.")
+
+# %% [markdown]
+# ## tab:staticVSdynamic — static and dynamic points
+#
+# The same test images, scored separately on the points of moving objects (*only dynamic*: the
+# renderer's dynamic mask; the thesis used an independent Mask R-CNN) and on the rest (*only
+# static*); the *per category mean* is the mean of the two rows, so that the dominant static
+# points do not decide the ranking alone. Measured: ManyDepth-, Insta-DM-style, ours and the
+# Monodepth2-style baseline (on its own, larger budget); the thesis's rows below each block.
+
+# %%
+SUBSETS = {"all": "all points mean", "dynamic": "only dynamic", "static": "only static",
+           "per_category_mean": "per category mean"}
+SVD = ("manydepth", "insta_dm", "ours", "monodepth2")
+svd_reference = load_reference(CHAPTER, "tab:staticVSdynamic")
+svd_rows = []
+for subset, evaluation in SUBSETS.items():
+    for m in SVD:
+        row = metrics[m][subset] or {}
+        svd_rows.append({SOURCE: MEASURED, "evaluation": evaluation, "method": NAMES[m], "training": BUDGET[m],
+                         **{k: row.get(k, np.nan) for k in ERRORS}, "static share": metrics[m]["static_share"]})
+    for _, r in svd_reference[svd_reference["evaluation"] == evaluation].iterrows():
+        svd_rows.append({SOURCE: THESIS, "evaluation": evaluation, "method": r["method"], "training": "–",
+                         **{k: float(r[k]) for k in ERRORS}, "static share": np.nan})
+svd = pd.DataFrame(svd_rows)
+shares = sorted({round(metrics[m]["static_share"], 4) for m in SVD})
+table(svd.rename(columns=LABELS), "tab:staticVSdynamic",
+      f"All / dynamic / static points and their per-category mean. Static share of the valid test points "
+      f"(measured): {', '.join(f'{s:.2%}' for s in shares)}; thesis, real KITTI: 86.43 %. Measured dynamic points: "
+      f"the renderer's moving objects; instance masks in training: {MASKS}.")
+
+# %% [markdown]
+# The thesis's headline numbers are differences between rows: ours against ManyDepth on dynamic
+# points (Δ SqRel = −0.698 m), static points (+0.011) and the per-category mean (−0.344), and
+# against Insta-DM. The same differences, measured and reported (negative: ours has the lower
+# error):
+
+# %%
+THESIS_SVD = {"manydepth": "ManyDepth", "insta_dm": "Insta-DM", "ours": "Ours"}
+delta_rows = []
+for subset, evaluation in SUBSETS.items():
+    for other in ("manydepth", "insta_dm"):
+        row = {"evaluation": evaluation, "difference": f"ours − {NAMES[other]}"}
+        ref = svd_reference[svd_reference["evaluation"] == evaluation].set_index("method")
+        for k in ("abs_rel", "sq_rel"):
+            ours_v, other_v = (metrics["ours"][subset] or {}).get(k, np.nan), (metrics[other][subset] or {}).get(k, np.nan)
+            row[f"$\\Delta$ {LABELS[k]} measured"] = ours_v - other_v
+            row[f"$\\Delta$ {LABELS[k]} thesis"] = float(ref.loc[THESIS_SVD["ours"], k] - ref.loc[THESIS_SVD[other], k])
+        delta_rows.append(row)
+table(pd.DataFrame(delta_rows), "tab:ch4_staticVSdynamic_deltas",
+      "Differences of tab:staticVSdynamic's rows: ours minus ManyDepth-/Insta-DM-style (negative = ours better).")
+
+# %% [markdown]
+# ## tab:ablations — what each part contributes
+#
+# A1–A7 are defined in `models/instance_depth.VARIANTS` on the preset's base model; the
+# descriptive columns are derived from the params (`ch4.instance.ours`, `resnet_fpn`,
+# `larger_fpn`). In the `cpu` preset the base backbone is the crops-pretrained ResNet-18 (the
+# only pre-trained encoder here), so A1 differs from A2–A4 only in reading the ego pose from the
+# last stage (P32, the thesis's "Layer5"), and A7's "larger backbone" is the same ResNet-18 under
+# a wider, deeper BiFPN, where the thesis uses EfficientNet-b5 (A2–A6) and -b6 (A7). A1–A4 have a
+# separate pose backbone of the same architecture. The thesis trained the ablations for 20
+# epochs; here they have the budget of the other instance-study models. The last column, AbsRel
+# on dynamic points, is not in the thesis's table (it has no value there).
+
+# %%
+abl_reference = load_reference(CHAPTER, "tab:ablations").set_index("ablation")
+DYN = f"{LABELS['abs_rel']} (dynamic points)"
+abl_rows = []
+for a in ABLATIONS:
+    abl_rows.append({SOURCE: MEASURED, "ablation": a, **describe(a), **{k: metrics[a]["all"][k] for k in ERRORS},
+                     DYN: (metrics[a]["dynamic"] or {}).get("abs_rel", np.nan)})
+    if a in abl_reference.index:
+        r = abl_reference.loc[a]
+        abl_rows.append({SOURCE: THESIS, "ablation": a, "backbone": r["backbone"], "ego-pose input": r["ego_pose_input"],
+                         "shared backbone": r["shared_backbone"], "piece-wise rigid pose": r["piecewise_rigid_pose"],
+                         **{k: float(r[k]) for k in ERRORS}, DYN: np.nan})
+table(pd.DataFrame(abl_rows).rename(columns=LABELS), "tab:ablations",
+      f"Ablations, all points (and AbsRel on dynamic points). Measured: {inst.train.max_steps}×"
+      f"{inst.train.batch_size} steps on the left camera, {RESOLUTION}, {MASKS}; thesis: KITTI, 20 epochs, "
+      f"640x192. {OURS_VARIANT} is the same run as ours.")
+
+# %% [markdown]
+# ## Paired differences behind the chapter's claims
+#
+# C4.1 (A5 vs A6 on dynamic points), C4.2 (dynamic vs static points of rigid-scene models) and
+# C4.3 (ego-pose input level, A3 P8 vs A4 P4) are decided by the claims stage
+# (`python -m depthcast claims` → `results/claims.json`, notebook `claims`). Shown here: the
+# per-image paired differences those claims rest on, with 95 % bootstrap intervals over the test
+# images (difference = first − second; negative = the first has the lower error).
+
+# %%
+per_image: dict[str, pd.DataFrame] = {}
+
+
+def image_values(name: str, subset: str, metric: str) -> pd.Series:
+    if name not in per_image:
+        per_image[name] = pd.read_csv(result(f"{CHAPTER}/per_image/{name}.csv"))
+    df = per_image[name]
+    return df[df["subset"] == subset].set_index("item")[metric]
+
+
+def paired_row(claim: str, first: str, second: str, subset: str, metric: str,
+               first_subset: str | None = None, thesis: float = np.nan) -> dict:
+    """``first`` minus ``second`` per image (same model when ``first_subset`` differs from ``subset``)."""
+    a = image_values(first, first_subset or subset, metric)
+    b = image_values(second, subset, metric)
+    d = (a - b).dropna()  # aligned on the image ids; images without points of a subset drop out
+    iv = bootstrap_mean(d.to_numpy()) if len(d) else None
+    what = (f"{NAMES[first]}: {first_subset} − {subset}" if first_subset else f"{NAMES[first]} − {NAMES[second]}")
+    return {"claim": claim, "difference": what, "points": subset if not first_subset else "(paired per image)",
+            "metric": LABELS[metric], "mean": iv.effect if iv else np.nan, "95% low": iv.low if iv else np.nan,
+            "95% high": iv.high if iv else np.nan, "share < 0": float((d < 0).mean()) if len(d) else np.nan,
+            "images": len(d), "thesis difference": thesis}
+
+
+# the thesis's differences of the same rows, where its tables have both (means over images, so the
+# mean paired difference is comparable); its ablation table has all points only
+svd_ref = svd_reference.set_index(["evaluation", "method"])
+
+
+def abl(first: str, second: str, k: str) -> float:
+    return float(abl_reference.loc[first, k] - abl_reference.loc[second, k])
+
+
+def svd_ref_diff(a: tuple[str, str], b: tuple[str, str], k: str) -> float:
+    return float(svd_ref.loc[a, k] - svd_ref.loc[b, k])
+
+
+paired = [paired_row("C4.1", "A6", "A5", "dynamic", k) for k in ERRORS]
+paired += [paired_row("C4.1", "A6", "A5", "static", "abs_rel"),
+           paired_row("C4.1", "A6", "A5", "all", "abs_rel", thesis=abl("A6", "A5", "abs_rel"))]
+paired += [paired_row("C4.2", m, m, "static", "abs_rel", first_subset="dynamic",
+                      thesis=(svd_ref_diff(("only dynamic", THESIS_SVD[m]), ("only static", THESIS_SVD[m]), "abs_rel")
+                              if m in THESIS_SVD else np.nan)) for m in SVD]
+paired += [paired_row("C4.3", "A4", "A3", "all", k, thesis=abl("A4", "A3", k)) for k in ("abs_rel", "sq_rel")]
+paired += [paired_row("C4.3", "A4", "A2", "all", "abs_rel", thesis=abl("A4", "A2", "abs_rel"))]
+paired += [paired_row("tab:staticVSdynamic", "ours", o, "dynamic", "sq_rel",
+                      thesis=svd_ref_diff(("only dynamic", "Ours"), ("only dynamic", THESIS_SVD[o]), "sq_rel"))
+           for o in ("manydepth", "insta_dm")]
+table(pd.DataFrame(paired), "tab:ch4_paired",
+      "Per-image paired differences (first − second, mean over images, 95 % bootstrap interval); "
+      "share < 0: share of images where the first has the lower error; thesis difference: the same rows' "
+      "difference in tab:ablations / tab:staticVSdynamic (KITTI). Verdicts: results/claims.json.")
+
+# %% [markdown]
+# ## Object motion: the instance poses against the renderer's true motion
+#
+# Self-supervision never sees object motion; the renderer knows it. For every left test image
+# with both neighbours, each instance's predicted translation (per source frame, in the source
+# camera after the ego pose, multiplied by the image's depth median ratio so that it is in
+# metres) is compared with the true one (`evaluation/object_poses.py`). The reference is
+# predicting no object motion, whose error is the true motion's length: a model that learned
+# object motion beats it on moving instances and stays near zero on parked ones. Ours and A6
+# predict poses with a transformer over box features; the Insta-DM-style object network sees the
+# masked, matched instances (here the renderer's masks) — an advantage the thesis notes too.
+# The thesis reports no such numbers (KITTI has no object-motion GT). In the figure, one axis range
+# per component for all models (the 99th percentile of |t|): the few larger motions lie outside.
+
+# %%
+POSE_MODELS = {"ours": NAMES["ours"], "A6": "A6", "insta_dm": NAMES["insta_dm"]}
+pose_summary = {m: read_json(f"{CHAPTER}/object_poses/{m}.json") for m in POSE_MODELS}
+pose_table = {m: pd.read_csv(result(f"{CHAPTER}/object_poses/{m}.csv")) for m in POSE_MODELS}
+pose_rows = []
+for m, label in POSE_MODELS.items():
+    s, t = pose_summary[m], pose_table[m]
+    for kind in ("moving", "parked"):
+        part = s.get(kind)
+        if not part:
+            pose_rows.append({"model": label, "instances": kind, "pairs": 0})
+            continue
+        sel = t[t["moving"].astype(bool) == (kind == "moving")]
+        ci = part.get("difference_ci95_m") or [np.nan, np.nan]
+        pose_rows.append({
+            "model": label, "instances": kind, "objects": int(sel[["item", "track"]].drop_duplicates().shape[0]),
+            "pairs": part["n"], "error mean [m]": part["mean_error_m"], "error median [m]": part["median_error_m"],
+            "zero-motion error mean [m]": part["mean_zero_motion_error_m"],
+            "zero-motion error median [m]": part["median_zero_motion_error_m"],
+            "difference mean [m]": part["mean_difference_m"], "95% low": ci[0], "95% high": ci[1],
+            "share better than zero motion": part["share_better_than_zero"]})
+images = {pose_summary[m]["n_images"] for m in POSE_MODELS}
+table(pd.DataFrame(pose_rows), "tab:ch4_object_motion",
+      f"Translation error |s t_pred − t_gt| of the instance poses vs predicting no motion (|t_gt|), per "
+      f"(instance, source frame) pair, on {', '.join(map(str, sorted(images)))} test images; difference = error − "
+      f"zero-motion error (negative: better than no motion; 95 % bootstrap interval).")
+
+# %%
+COMPONENTS = (("z", "forward"), ("x", "lateral"))
+# one range per component for all models (99th percentile of |t|, true and predicted), so panels compare
+lims = {}
+for c, _ in COMPONENTS:
+    values = np.concatenate([np.abs(pose_table[m][[f"gt_t{c}", f"pred_t{c}"]].to_numpy()).ravel() for m in POSE_MODELS])
+    lims[c] = float(np.nanpercentile(values, 99)) * 1.1 if values.size else 1.0
+    lims[c] = lims[c] if np.isfinite(lims[c]) and lims[c] > 0 else 1.0
+fig, axes = plt.subplots(2, len(POSE_MODELS), figsize=(4.0 * len(POSE_MODELS), 7.4), squeeze=False)
+for j, (m, label) in enumerate(POSE_MODELS.items()):
+    t = pose_table[m]
+    moving = t["moving"].astype(bool)
+    for i, (c, axis_name) in enumerate(COMPONENTS):
+        ax = axes[i, j]
+        gt, pred = t[f"gt_t{c}"], t[f"pred_t{c}"]
+        ax.scatter(gt[~moving], pred[~moving], s=6, c="0.55", alpha=0.6, linewidths=0, label="parked")
+        ax.scatter(gt[moving], pred[moving], s=8, c="tab:orange", alpha=0.8, linewidths=0, label="moving")
+        lim = lims[c]
+        ax.plot([-lim, lim], [-lim, lim], color="0.2", lw=0.8, ls="--")
+        ax.axhline(0, color="0.8", lw=0.5), ax.axvline(0, color="0.8", lw=0.5)
+        ax.set_xlim(-lim, lim), ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"true t_{c} ({axis_name}) [m]")
+        ax.set_ylabel(f"predicted t_{c} [m]")
+        if i == 0:
+            ax.set_title(label)
+        if i == 0 and j == 0:
+            ax.legend(fontsize=7, loc="upper left")
+fig.suptitle("Object translation per (instance, source frame): prediction (median-scaled) vs renderer", y=1.0)
+fig.tight_layout()
+show(fig, "fig:ch4_object_motion")
+
+# %% [markdown]
+# ## fig:qualitative_2 — depth and error of each method on the same test images
+#
+# The first test images (the same for every model): input and LiDAR GT, then each method's
+# depth (median-scaled as evaluated) and its error |pred − GT| / GT at the LiDAR points. The
+# cyan contour marks the renderer's dynamic objects; the numbers under each error map are that
+# image's AbsRel on dynamic / static LiDAR points (all points of the image, no crop).
+
+# %%
+QUALITATIVE = {"monodepth2": "Monodepth2", "manydepth": "ManyDepth", "insta_dm": "Insta-DM", "ours": "Ours"}
+qs = {m: np.load(result(f"{CHAPTER}/samples/{m}.npz")) for m in QUALITATIVE}
+first = qs["monodepth2"]
+# the images every model's samples hold, in monodepth2's order (the evaluations keep the same first images)
+shared = [it for it in first["items"] if all(it in set(s["items"]) for s in qs.values())]
+if not shared:
+    raise ValueError("the models' samples share no test image: " + str({m: list(s["items"]) for m, s in qs.items()}))
+if len(shared) < len(first["items"]):
+    display(Markdown(f"_Only {len(shared)} of {len(first['items'])} sample images are shared by every model._"))
+index = {m: {it: k for k, it in enumerate(s["items"])} for m, s in qs.items()}
+n = len(shared)
+cols = 1 + len(QUALITATIVE)
+h, w = first["gt"].shape[1:]
+norm = LogNorm(vmin=2.0, vmax=80.0)
+fig, axes = plt.subplots(2 * n, cols, figsize=(3.0 * cols, 2 * n * (3.0 * h / w + 0.2) + 1.2), squeeze=False,
+                         layout="constrained")
+
+
+def dynamic_contour(ax, dyn):
+    if dyn.any():
+        ax.contour(dyn.astype(np.float32), levels=[0.5], colors="cyan", linewidths=0.6)
+
+
+for i in range(n):
+    f = index["monodepth2"][shared[i]]
+    gt = first["gt"][f].astype(np.float32)
+    dyn = first["dynamic"][f].astype(bool)
+    valid = gt > 0
+    ys, xs = np.nonzero(valid)
+    top, bottom = axes[2 * i], axes[2 * i + 1]
+    top[0].imshow(first["rgb"][f], interpolation="nearest")
+    dynamic_contour(top[0], dyn)
+    bottom[0].imshow(np.zeros_like(gt), cmap="gray", vmin=0, vmax=1)
+    bottom[0].scatter(xs, ys, c=gt[valid], s=0.6, cmap="Spectral", norm=norm, linewidths=0)
+    for j, (m, label) in enumerate(QUALITATIVE.items(), start=1):
+        pred = qs[m]["pred"][index[m][shared[i]]].astype(np.float32)
+        rel = np.abs(pred[valid] - gt[valid]) / gt[valid]
+        top[j].imshow(pred, cmap="Spectral", norm=norm, interpolation="nearest")
+        dynamic_contour(top[j], dyn)
+        bottom[j].imshow(np.zeros_like(gt), cmap="gray", vmin=0, vmax=1)
+        bottom[j].scatter(xs, ys, c=rel, s=0.6, cmap="magma", vmin=0, vmax=0.5, linewidths=0)
+        dynamic_contour(bottom[j], dyn)
+        d, st = dyn[valid], ~dyn[valid]
+        bottom[j].set_xlabel(f"dyn {rel[d].mean():.3f} / static {rel[st].mean():.3f}" if d.any()
+                             else f"static {rel[st].mean():.3f}", fontsize=7, labelpad=1)
+        if i == 0:
+            top[j].set_title(label)
+    if i == 0:
+        top[0].set_title("input / LiDAR GT")
+    top[0].set_ylabel(f"({chr(97 + i)}) depth", fontsize=8)
+    bottom[0].set_ylabel(f"({chr(97 + i)}) error", fontsize=8)
+for ax in axes.ravel():
+    ax.set_xticks([]), ax.set_yticks([])
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="Spectral"), ax=axes, location="right", label="depth [m]",
+             shrink=0.5, aspect=30)
+fig.colorbar(plt.cm.ScalarMappable(norm=plt.Normalize(0, 0.5), cmap="magma"), ax=axes, location="bottom",
+             label="|pred − GT| / GT (error rows)", shrink=0.4, aspect=40)
+show(fig, "fig:qualitative_2")
+display(Markdown("Images: " + "; ".join(f"({chr(97 + i)}) {it}" for i, it in enumerate(shared))))
+
+# %% [markdown]
+# ## The frozen instance segmenter
+#
+# The thesis takes its instance masks from a frozen EfficientPS pre-trained on Cityscapes
+# (PQ 50.2, SQ 76.8 on the Cityscapes test set, panoptic, stuff classes included). The stand-in
+# is a Mask R-CNN trained from scratch on the renderer's labels (stage `train_ch4_segmenter`),
+# scored on the left test images against the renderer's instances: AP at IoU 0.5 and
+# panoptic quality PQ = SQ × RQ over the thing classes. The two rows measure different data and
+# classes: they are not comparable beyond their order of magnitude.
+
+# %%
+seg = read_json(f"{CHAPTER}/segmenter/mask_quality.json")
+PCT = ("AP@0.5 [%]", "PQ [%]", "SQ [%]", "RQ [%]")
+
+
+def pct(v) -> float:
+    return np.nan if v is None else 100.0 * float(v)
+
+
+seg_rows = [{"class": c, **dict(zip(PCT, (pct(q["ap50"]), pct(q["pq"]), pct(q["sq"]), pct(q["rq"])))),
+             "GT instances": q["n_gt"], "predicted instances": q["n_pred"]} for c, q in seg["per_class"].items()]
+seg_rows.append({"class": "all (mean over classes)",
+                 **dict(zip(PCT, (pct(seg["map50"]), pct(seg["pq"]), pct(seg["sq"]), pct(seg["rq"])))),
+                 "GT instances": sum(q["n_gt"] for q in seg["per_class"].values()),
+                 "predicted instances": sum(q["n_pred"] for q in seg["per_class"].values())})
+seg_measured = pd.DataFrame(seg_rows).assign(segmenter="Mask R-CNN (from scratch)", data="synthetic KITTI test")
+seg_ref = load_reference(CHAPTER, "tab:ch4_segmenter")
+seg_thesis = pd.DataFrame({"segmenter": seg_ref["model"], "data": seg_ref["dataset"], "class": "all",
+                           "PQ [%]": seg_ref["pq"].astype(float), "SQ [%]": seg_ref["sq"].astype(float)})
+seg_all = with_sources(seg_measured, seg_thesis)
+seg_all = seg_all[[SOURCE, "segmenter", "data", "class", *PCT, "GT instances", "predicted instances"]]
+used = ("these masks feed the instance-study trainings" if inst.masks == "segmenter" else
+        "the trainings here use the renderer's masks (ch4.instance.masks = gt), so this segmenter does not feed them")
+table(seg_all, "tab:ch4_segmenter",
+      f"Instance mask quality on {seg.get('images', '?')} test images (trained {seg.get('steps', '?')} steps on "
+      f"{seg.get('train_images', '?')} images); {used}.")
+
+# %% [markdown]
+# ## Test-time speed of the depth networks
+#
+# At test time only the depth network runs (one pass of I_t; ManyDepth-style: its multi-frame
+# network). `results/bench/ch4_fps.json` (run by hand). The thesis reports 34 FPS for A7 and
+# 38 FPS for A6 on one RTX 3090 at 640×192; the measured numbers are CPU numbers of much smaller
+# networks at a smaller input: only their ratios are comparable.
+
+# %%
+fps_path = RESULTS / "bench" / "ch4_fps.json"
+if fps_path.is_file():
+    fps = json.loads(fps_path.read_text())
+    # written by depthcast.bench (machine: a dict, rows under results) or flat (machine: a string)
+    fps_rows = fps["rows"] if "rows" in fps else fps["results"]["rows"]
+    machine = fps["machine"]
+    threads = machine.get("torch_threads") if isinstance(machine, dict) else fps.get("threads")
+    machine = machine.get("cpu", "?") if isinstance(machine, dict) else machine
+    fps_measured = pd.DataFrame([{"model": NAMES.get(r["model"], r["model"]), "input": f"{r['width']}x{r['height']}",
+                                  "device": f"{machine} ({threads} threads)", "FPS": r["fps"],
+                                  "parameters [M]": r["params_m"]} for r in fps_rows])
+    fps_ref = load_reference(CHAPTER, "tab:ch4_fps").assign(input="640x192")
+    fps_thesis = fps_ref.rename(columns={"fps": "FPS"})[["model", "input", "device", "FPS"]]
+    table(with_sources(fps_measured, fps_thesis), "tab:ch4_fps",
+          f"Depth-network inference, frames per second (batch 1, fp32). Measured: {machine}, {threads} "
+          f"threads (CPU numbers); thesis: one RTX 3090.")
+else:
+    display(Markdown("_Test-time speed not measured yet (`results/bench/ch4_fps.json` is missing)._"))
+
+# %% [markdown]
+# # The Monodepth2-style baseline in detail
+#
+# The shared depth core of chapters 4–6 (params `ch4.model`, `ch4.train`), trained on both
+# cameras' snippets of the Eigen–Zhou split.
 
 # %% [markdown]
 # ## All, static and dynamic points, and distance ranges
