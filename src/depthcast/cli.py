@@ -95,8 +95,9 @@ def _ch4_segmenter(args) -> int:
     quality = ch4_segmenter.train(section)
     out = Path("results/ch4/segmenter") / ch4_segmenter.QUALITY_NAME   # the small copy kept in git
     atomic_write_json(out, quality)
-    per_class = ", ".join(f"{c} {q['ap50']:.3f}" for c, q in quality["per_class"].items())
-    print(f"segmenter: mask AP@0.5 {per_class}; PQ {quality['pq']:.3f}; wrote {out}")
+    fmt = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731  (None: no such instance in the test images)
+    per_class = ", ".join(f"{c} {fmt(q['ap50'])}" for c, q in quality["per_class"].items())
+    print(f"segmenter: mask AP@0.5 {per_class}; PQ {fmt(quality['pq'])}; wrote {out}")
     return 0
 
 
