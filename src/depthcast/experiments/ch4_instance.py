@@ -24,7 +24,6 @@ set-up: decay 0.995) is what is saved and evaluated; the raw weights are kept be
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import time
@@ -43,7 +42,7 @@ from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, parse_sequence, sequence_name, split_index
 from depthcast.data.sequences import CH4, SnippetAugment, SnippetDataset
 from depthcast.errors import UserError
-from depthcast.experiments.ch4 import TrainValidation
+from depthcast.experiments.ch4 import TrainValidation, _autocast  # the baseline's bf16 switch
 from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions, self_supervised_loss
 from depthcast.models.instance_depth import (VARIANTS, InstanceDepthModel, InstanceDepthOptions, mask_boxes,
@@ -167,12 +166,6 @@ def build_model(cfg: Ch4Config, name: str) -> nn.Module:
     if name == "ours" or name in VARIANTS:
         return InstanceDepthModel(ours_options(cfg, name))
     raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of {', '.join(MODELS)}")
-
-
-def _autocast(precision: str, device: torch.device):
-    if precision == "bf16":
-        return torch.autocast(device.type, dtype=torch.bfloat16)
-    return contextlib.nullcontext()
 
 
 SOURCE_IS_EARLIER = (True, False)       # CH4's sources of the target: t-1, then t+1
