@@ -75,6 +75,21 @@ class KittiFrames:
         K = self.intrinsics(folder, cam, image.shape[:2])
         return {"image": resize_image(image, self.height, self.width), "K": K}
 
+    def stereo(self, sequence: str, frame: int) -> dict[str, Any]:
+        """The frame from the rig's other colour camera (2 <-> 3) at the network size, and the known
+        ``T_source_target`` (4x4 float32): this camera's points in the other's frame. The rig is
+        rectified, so it is a translation by the cameras' offset difference (``P_rect``: for a
+        left target, ``(-baseline, 0, 0)``)."""
+        folder, cam = parse_sequence(sequence)
+        other = {2: 3, 3: 2}.get(cam)
+        if other is None:
+            raise ValueError(f"{sequence}: stereo sources need a colour camera (2 or 3), got camera {cam}")
+        drive = self.drive(folder)
+        T = np.eye(4, dtype=np.float64)
+        T[:3, 3] = drive.calib.offset(other) - drive.calib.offset(cam)
+        return {"image": resize_image(drive.image(frame, other), self.height, self.width),
+                "T_source_target": T.astype(np.float32)}
+
 
 def split_index(frames: KittiFrames, split: str, spec: SnippetSpec) -> list[tuple[str, int]]:
     """Snippet index of a split file (relative to the KITTI root): entries without the spec's context drop out."""

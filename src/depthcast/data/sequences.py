@@ -24,6 +24,11 @@ key               shape / type                what
 ``sequence``      str                         sequence name
 ``frame``         int                         centre frame ``t``
 ``flipped``       bool tensor ()              only when augmenting
+``stereo_image``  float32 (n, 3, H, W)        with ``spec.stereo``: each target's frame from the
+                                              rig's other camera (n = len(spec.targets))
+``stereo_T``      float32 (n, 4, 4)           with ``spec.stereo``: the known target-to-source
+                                              pose of that frame (rectified rig: a pure
+                                              translation by the baseline, from the calib)
 other numbers     stacked as given (T, ...)   e.g. timestamps; not touched by augmentation
 other objects     list of T values            e.g. a ``stereo_side`` string
 ================  ==========================  ===============================================
@@ -73,6 +78,7 @@ __all__ = [
     "neighbour_sources",
     "snippet_seed",
     "stack_frames",
+    "stack_stereo",
     "valid_centres",
 ]
 
@@ -119,12 +125,19 @@ class SnippetSpec:
     ``sources``: target offset -> offsets warped into that target for the photometric loss.
     Every target has a non-empty source tuple, no target is its own source, and sources are
     given for targets only. Inputs and targets may overlap (e.g. depth at ``t`` from ``t``).
+
+    Context frames: ``inputs`` may hold ``k`` past frames (:func:`context_offsets`; thesis ch5/ch6
+    k = 4: ``(-3, -2, -1, 0)``); frames without that much past drop out of the index.
+    ``stereo``: each target also has its frame from the stereo rig's other camera as a source,
+    with the known extrinsics (thesis ch6's stereo-trained variant); the dataset then needs a
+    ``load_stereo`` loader and samples carry ``stereo_image`` / ``stereo_T`` (module table).
     """
 
     name: str
     inputs: tuple[int, ...]
     targets: tuple[int, ...]
     sources: Mapping[int, tuple[int, ...]]
+    stereo: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -149,28 +162,31 @@ class SnippetSpec:
         extra = sorted(set(sources) - set(targets))
         if extra:
             raise SnippetError(f"{where}: sources given for {extra}, which are not targets {targets}")
+        if not isinstance(self.stereo, bool):
+            raise SnippetError(f"{where}: stereo must be true or false, got {self.stereo!r}")
         object.__setattr__(self, "inputs", inputs)
         object.__setattr__(self, "targets", targets)
         # Read-only and in target order, so that equal specs compare and print alike.
         object.__setattr__(self, "sources", MappingProxyType({t: sources[t] for t in targets}))
 
     def __hash__(self) -> int:  # the mapping field is not hashable by itself
-        return hash((self.name, self.inputs, self.targets, tuple(self.sources.items())))
+        return hash((self.name, self.inputs, self.targets, tuple(self.sources.items()), self.stereo))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SnippetSpec):
             return NotImplemented
-        return (self.name, self.inputs, self.targets, dict(self.sources)) == (
+        return (self.name, self.inputs, self.targets, dict(self.sources), self.stereo) == (
             other.name,
             other.inputs,
             other.targets,
             dict(other.sources),
+            other.stereo,
         )
 
     def __repr__(self) -> str:
         return (
             f"SnippetSpec(name={self.name!r}, inputs={self.inputs}, targets={self.targets}, "
-            f"sources={dict(self.sources)})"
+            f"sources={dict(self.sources)}{', stereo=True' if self.stereo else ''})"
         )
 
     @property
@@ -426,6 +442,22 @@ def stack_frames(frames: Sequence[Mapping[str, Any]], spec: SnippetSpec, sequenc
     return sample
 
 
+def stack_stereo(views: Sequence[Mapping[str, Any]], hw: tuple[int, int], where: str) -> dict[str, torch.Tensor]:
+    """``stereo_image`` (n, 3, H, W) float in [0, 1] and ``stereo_T`` (n, 4, 4) from the targets'
+    other-camera views (``{"image": (H, W, 3) uint8, "T_source_target": 4x4}``)."""
+    images, poses = [], []
+    for view in views:
+        image, T = _to_tensor(view.get("image")), _to_tensor(view.get("T_source_target"))
+        if image is None or image.ndim != 3 or tuple(image.shape) != (*hw, 3) or image.dtype != torch.uint8:
+            raise SnippetError(f"{where}: the stereo view's 'image' must be ({hw[0]}, {hw[1]}, 3) uint8, got "
+                               f"{None if image is None else (tuple(image.shape), image.dtype)}")
+        if T is None or tuple(T.shape) != (4, 4):
+            raise SnippetError(f"{where}: the stereo view's 'T_source_target' must be 4x4")
+        images.append(image.permute(2, 0, 1).to(torch.float32) / 255.0)
+        poses.append(T.to(torch.float32))
+    return {"stereo_image": torch.stack(images).contiguous(), "stereo_T": torch.stack(poses)}
+
+
 def _layout(sample: Mapping[str, Any]) -> tuple[list[str], list[str], list[str]]:
     """Image, map and pose keys of a stacked sample (unambiguous by rank: 4-D C=3, 4-D C=1, 3-D 4x4)."""
     tensors = {
@@ -619,6 +651,10 @@ class SnippetDataset(Dataset):
     worker count, the order samples are read in, or the global RNG. Call :meth:`set_epoch` before
     each epoch's iterator is created; with ``persistent_workers=True`` the workers keep the epoch
     they were started with, so do not combine the two.
+
+    ``load_stereo(sequence, frame)`` (needed when ``spec.stereo``) returns the frame's view from the
+    rig's other camera: ``{"image": (H, W, 3) uint8, "T_source_target": 4x4}`` (e.g.
+    :meth:`depthcast.data.kitti_frames.KittiFrames.stereo`).
     """
 
     def __init__(
@@ -628,9 +664,13 @@ class SnippetDataset(Dataset):
         load_frame: FrameLoader,
         augment: Callable[[Mapping[str, Any], torch.Generator], Mapping[str, Any]] | None = None,
         seed: int = 0,
+        load_stereo: FrameLoader | None = None,
     ) -> None:
         if not isinstance(spec, SnippetSpec):
             raise SnippetError(f"SnippetDataset: spec must be a SnippetSpec, got {type(spec).__name__}")
+        if spec.stereo and load_stereo is None:
+            raise SnippetError(f"SnippetDataset: snippet {spec.name!r} has stereo sources but no load_stereo was given")
+        self.load_stereo = load_stereo
         self.index = [(str(s), operator.index(t)) for s, t in index]
         self.spec = spec
         self.load_frame = load_frame
@@ -662,6 +702,9 @@ class SnippetDataset(Dataset):
         sequence, centre = self.index[i]
         frames = [self.load_frame(sequence, centre + o) for o in self.spec.offsets]
         sample = stack_frames(frames, self.spec, sequence, centre)
+        if self.spec.stereo:
+            sample.update(stack_stereo([self.load_stereo(sequence, centre + o) for o in self.spec.targets],
+                                       tuple(sample["image"].shape[-2:]), f"{sequence} frame {centre}"))
         if self.augment is not None:
             sample = dict(self.augment(sample, self.generator(i)))
         return sample

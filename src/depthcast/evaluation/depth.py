@@ -112,12 +112,16 @@ def _has_masks(drive: kitti_raw.KittiRawDrive, entry: kitti_raw.SplitEntry) -> b
 
 
 def _input_frames(drive, entry, offsets: Sequence[int], height: int, width: int) -> np.ndarray:
-    """(len(offsets), 3, height, width) float32 RGB in [0, 1]."""
+    """(len(offsets), 3, height, width) float32 RGB in [0, 1], in the order of ``offsets`` (context
+    frames, e.g. ``(-3, -2, -1, 0)`` for k = 4: the test frame last)."""
     out = []
+    available = set(drive.frame_ids(entry.cam)) if any(o != 0 for o in offsets) else {entry.frame}
     for o in offsets:
         f = entry.frame + o
-        if f < 0:
-            raise DatasetFormatError(f"{item_id(entry)}: input frame {f} (offset {o}) does not exist")
+        if f < 0 or f not in available:
+            raise DatasetFormatError(f"{item_id(entry)}: input frame {f} (offset {o}) does not exist in "
+                                     f"{drive.path}; the model's context needs frames {entry.frame + min(offsets)}"
+                                     f"..{entry.frame + max(offsets)} around every test frame")
         out.append(resize_image(drive.image(f, entry.cam), height, width))
     return np.stack(out).transpose(0, 3, 1, 2).astype(np.float32) / 255.0
 

@@ -8,7 +8,7 @@ warp :func:`~depthcast.geometry.inverse_warp` (eq:warpin_with_op).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -176,3 +176,86 @@ def self_supervised_loss(
     loss = (photometric + options.smoothness * smoothness) / n
     return loss, {"photometric": photometric.detach() / n, "smoothness": smoothness.detach() / n,
                   "automask_kept": kept.detach() / n}
+
+
+@dataclass(frozen=True)
+class TargetView:
+    """One target of the multi-target objective and what is warped into it.
+
+    ``target`` ``(B, 3, H, W)``: the frame reconstructed (``I_tgt``; chapter 5: the future frame
+    ``I_{t+n}``); ``sources`` ``(B, S, 3, H, W)``: the frames warped into it (chapter 6: its
+    ``tgt ± 1`` neighbours; chapter 5: the last context frame ``I_t``; stereo: the other camera);
+    ``disps``: the decoder's sigmoid maps of the target's depth (chapter 5: the *forecast*
+    ``D_{t+n}``), full resolution first; ``T_source_target`` ``(B, S, 4, 4)`` target-to-source
+    poses (forecast, predicted or the known stereo extrinsics). The optional instance masks /
+    poses and excluded pixels are those of :func:`self_supervised_loss`.
+    """
+
+    target: torch.Tensor
+    sources: torch.Tensor
+    disps: Sequence[torch.Tensor]
+    T_source_target: torch.Tensor
+    instance_masks: torch.Tensor | None = None
+    instance_poses: torch.Tensor | None = None
+    exclude: torch.Tensor | None = None
+
+
+def multi_target_loss(
+    views: Sequence[TargetView],
+    K: torch.Tensor,
+    to_depth: Callable[[torch.Tensor], torch.Tensor],
+    options: ObjectiveOptions = ObjectiveOptions(),
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The self-supervised objective over several targets: ``L = sum_tgt L(I_tgt)``.
+
+    Thesis ch6 "Objective functions" (sec:objectivefn, the final loss
+    ``L = 1/m sum_m sum_tgt sum_l [mu L_ph(I_tgt) + alpha_s L_s(D_tgt)]``, tgt in {0, 1, 3, 5}):
+    each target's term is :func:`self_supervised_loss` (min-reprojection over *its own* sources,
+    auto-mask, smoothness, the mean over the decoder's scales and pixels), and the terms are
+    summed over the targets. Chapter 5 (sec:objetives) is the case of one view: the target
+    ``I_{t+n}``, the source ``I_t``, the forecast depth and pose.
+
+    Args:
+        views: one :class:`TargetView` per target (at least one).
+        K: ``(B, 3, 3)`` intrinsics of the full-resolution images (shared by the views).
+        to_depth: the decoder's sigmoid-to-depth map.
+
+    Returns:
+        ``(loss, logs)``: logs ``photometric`` and ``smoothness`` summed over the targets like the
+        loss, ``automask_kept`` their mean, and ``loss/<i>`` each view's term. A single view gives
+        exactly :func:`self_supervised_loss`'s loss.
+    """
+    if not views:
+        raise ValueError("multi_target_loss needs at least one target view")
+    total: torch.Tensor | None = None
+    sums: dict[str, torch.Tensor] = {}
+    per_view: dict[str, torch.Tensor] = {}
+    for i, v in enumerate(views):
+        extra = {}
+        if v.instance_masks is not None or v.instance_poses is not None:
+            extra = dict(instance_masks=v.instance_masks, instance_poses=v.instance_poses)
+        loss, logs = self_supervised_loss(v.target, v.sources, v.disps, v.T_source_target, K, to_depth, options,
+                                          exclude=v.exclude, **extra)
+        total = loss if total is None else total + loss
+        for key, value in logs.items():
+            sums[key] = value if key not in sums else sums[key] + value
+        per_view[f"loss/{i}"] = loss.detach()
+    sums["automask_kept"] = sums["automask_kept"] / len(views)
+    return total, {**sums, **per_view}
+
+
+def snippet_views(spec, images: torch.Tensor, disps: Mapping[int, Sequence[torch.Tensor]],
+                  poses: Mapping[int, torch.Tensor]) -> list[TargetView]:
+    """The :class:`TargetView` of every target of a :class:`~depthcast.data.sequences.SnippetSpec`.
+
+    ``images`` ``(B, T, 3, H, W)`` in ``spec.offsets`` order (a snippet batch's ``image``);
+    ``disps[tgt]`` the decoder outputs of target offset ``tgt``; ``poses[tgt]`` ``(B, S, 4, 4)``
+    ``T_source_target`` for ``spec.sources[tgt]`` in that order.
+    """
+    views = []
+    for tgt in spec.targets:
+        if tgt not in disps or tgt not in poses:
+            raise ValueError(f"snippet {spec.name!r}: no depth or poses given for target {tgt}")
+        views.append(TargetView(images[:, spec.position(tgt)], images[:, list(spec.source_positions(tgt))],
+                                disps[tgt], poses[tgt]))
+    return views

@@ -33,28 +33,44 @@ class _Conv3x3(nn.Module):
 
 
 class DepthDecoder(nn.Module):
-    """U-Net decoder over encoder features (strides 2..32), a sigmoid head at each of ``scales`` levels.
+    """U-Net decoder over encoder features, a sigmoid head at each of ``scales`` levels.
+
+    Driven by the encoder's ``reductions`` (its strides, e.g. 2, 4, 8, 16, 32 for a ResNet, 4, 8,
+    16, 32 for a Swin transformer): the deepest feature, at stride ``R = 2^n``, enters; ``n``
+    levels follow, level ``i`` (``i = n-1 .. 0``) at stride ``2^i``: conv, x2 nearest upsampling,
+    concatenation with the encoder feature of that stride *if the encoder has one* (a Swin has
+    none at strides 2 and 1), conv. ``channels`` has one entry per level (``n``).
+    ``reductions`` defaults to ``2, 4, .., 2^len(encoder_channels)`` (a ResNet's).
 
     ``forward(features)`` returns a list of ``(B, 1, H / 2^s, W / 2^s)`` sigmoid maps, full
-    resolution (s = 0) first. Levels: conv, x2 nearest upsampling, concatenation with the
-    encoder feature of that stride, conv.
+    resolution (s = 0) first.
     """
 
     def __init__(self, encoder_channels: Sequence[int], channels: Sequence[int] = (16, 32, 64, 128, 256),
-                 scales: int = 4):
+                 scales: int = 4, reductions: Sequence[int] | None = None):
         super().__init__()
-        if len(encoder_channels) != len(channels):
-            raise ValueError(f"{len(encoder_channels)} encoder features but {len(channels)} decoder levels")
-        if not 1 <= scales <= len(channels):
-            raise ValueError(f"scales must be in [1, {len(channels)}], got {scales}")
+        if reductions is None:
+            reductions = tuple(2 ** (i + 1) for i in range(len(encoder_channels)))
+        reductions = tuple(int(r) for r in reductions)
+        if len(reductions) != len(encoder_channels):
+            raise ValueError(f"{len(encoder_channels)} encoder features but {len(reductions)} reductions")
+        if any(r <= 0 or r & (r - 1) for r in reductions) or list(reductions) != sorted(set(reductions)):
+            raise ValueError(f"encoder reductions must be increasing powers of two, got {reductions}")
+        n = reductions[-1].bit_length() - 1      # levels from the deepest stride down to 1
+        if len(channels) != n:
+            raise ValueError(f"the encoder's deepest stride {reductions[-1]} needs {n} decoder levels, "
+                             f"got {len(channels)} decoder channels")
+        if not 1 <= scales <= n:
+            raise ValueError(f"scales must be in [1, {n}], got {scales}")
         self.scales = scales
-        n = len(channels)
+        # stride 2^i -> index of the encoder feature concatenated at decoder level i (the deepest enters)
+        self.skip_index = {r.bit_length() - 1: k for k, r in enumerate(reductions[:-1])}
         self.up_in = nn.ModuleList()
         self.up_out = nn.ModuleList()
         c_prev = encoder_channels[-1]
         for i in reversed(range(n)):
             self.up_in.append(_Conv3x3(c_prev, channels[i]))
-            skip = encoder_channels[i - 1] if i > 0 else 0
+            skip = encoder_channels[self.skip_index[i]] if i in self.skip_index else 0
             self.up_out.append(_Conv3x3(channels[i] + skip, channels[i]))
             c_prev = channels[i]
         self.heads = nn.ModuleList(_Conv3x3(channels[s], 1, activation=False) for s in range(scales))
@@ -66,8 +82,8 @@ class DepthDecoder(nn.Module):
         for level, (conv_in, conv_out) in enumerate(zip(self.up_in, self.up_out)):
             i = n - 1 - level  # decoder level i works at stride 2**i
             x = F.interpolate(conv_in(x), scale_factor=2, mode="nearest")
-            if i > 0:
-                x = torch.cat([x, features[i - 1]], dim=1)
+            if i in self.skip_index:
+                x = torch.cat([x, features[self.skip_index[i]]], dim=1)
             x = conv_out(x)
             if i < self.scales:
                 outputs[i] = torch.sigmoid(self.heads[i](x))

@@ -6,11 +6,17 @@ file the user names — a state dict of the same timm architecture as ``.safeten
 encoder that ``python -m depthcast pretrain`` trains on the synthetic object crops. Classifier
 heads in the file are ignored; every backbone tensor must be there. A first convolution with
 another number of input channels (a pose network's 6) is adapted the way timm adapts it.
+
+Convolutional backbones (ResNet, EfficientNet) and hierarchical vision transformers (Swin, thesis
+ch6) are served alike: a transformer's channels-last (NHWC) feature maps are permuted to NCHW, and
+it is built for an explicit ``img_size`` (its windows and position tables depend on it).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import timm
 import torch
@@ -47,17 +53,32 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
 
 
 class Encoder(nn.Module):
-    """``timm.create_model(name, features_only=True)``: images ``(B, C, H, W)`` in [0, 1] -> feature list.
+    """``timm.create_model(name, features_only=True)``: images ``(B, C, H, W)`` in [0, 1] -> NCHW feature list.
 
     ``channels[i]`` and ``reductions[i]`` describe output ``i`` (strides 2, 4, 8, 16, 32 for a
-    ResNet). ``in_chans`` is 6 for a pose network fed a frame pair.
+    ResNet; 4, 8, 16, 32 for a Swin). ``in_chans`` is 6 for a pose network fed a frame pair.
+    ``img_size`` ``(H, W)``: the input size a transformer backbone is built for (required for
+    one, e.g. ``swin_tiny_patch4_window7_224`` at 192x640; only for architectures that take
+    one, a ResNet does not). ``options``: further keyword arguments of the timm architecture (e.g. a small Swin's
+    ``embed_dim``, ``depths``, ``num_heads``, ``window_size``).
     """
 
-    def __init__(self, name: str, in_chans: int = 3, weights: str | Path | None = None):
+    def __init__(self, name: str, in_chans: int = 3, weights: str | Path | None = None,
+                 img_size: tuple[int, int] | None = None, options: Mapping[str, Any] | None = None):
         super().__init__()
         if name not in timm.list_models():
             raise EncoderError(f"encoder {name!r} is not a timm model (see timm.list_models())")
-        self.net = timm.create_model(name, pretrained=False, features_only=True, in_chans=in_chans)
+        kwargs = dict(options or {})
+        if img_size is not None:
+            kwargs["img_size"] = tuple(int(v) for v in img_size)
+        try:
+            self.net = timm.create_model(name, pretrained=False, features_only=True, in_chans=in_chans, **kwargs)
+        except TypeError as err:   # an option the architecture does not take
+            raise EncoderError(f"encoder {name!r}: {err}") from None
+        fmt = getattr(self.net, "output_fmt", "NCHW")
+        self.channels_last = getattr(fmt, "value", fmt) == "NHWC"
+        if self.channels_last and img_size is None:
+            raise EncoderError(f"encoder {name!r} is a transformer backbone: give its img_size (H, W)")
         if weights is not None:
             self._load(Path(weights), in_chans)
         self.channels = tuple(self.net.feature_info.channels())
@@ -82,4 +103,7 @@ class Encoder(nn.Module):
         self.net.load_state_dict(state)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
-        return self.net((x - INPUT_MEAN) / INPUT_STD)
+        features = self.net((x - INPUT_MEAN) / INPUT_STD)
+        if self.channels_last:  # timm's transformers give (B, H, W, C)
+            features = [f.permute(0, 3, 1, 2).contiguous() for f in features]
+        return features
