@@ -228,6 +228,7 @@ stages:
       - src/depthcast/evaluation/references.py
       - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -256,6 +257,7 @@ stages:
     deps:
       - src/depthcast/evaluation/depth.py
       - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
@@ -288,6 +290,7 @@ stages:
     deps:
       - src/depthcast/evaluation/depth.py
       - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
@@ -337,6 +340,9 @@ stages:
     cmd: python -m depthcast train ch4 monodepth2
     deps:
       - src/depthcast/experiments/ch4.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/monodepth.py
+      - src/depthcast/depthkit/validation.py
       - src/depthcast/data/kitti_frames.py
       - src/depthcast/data/sequences.py
       - src/depthcast/data/formats/common.py
@@ -375,6 +381,7 @@ stages:
     deps:
       - src/depthcast/evaluation/depth.py
       - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
@@ -384,6 +391,13 @@ stages:
       - src/depthcast/data/formats/kitti_odometry.py
       - data/synth/kitti
       - src/depthcast/experiments/ch4.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/monodepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/geometry
       - runs/ch4/monodepth2
     params:
       - data.kitti_root
@@ -412,7 +426,12 @@ stages:
       - src/depthcast/models/instance_depth.py
       - src/depthcast/models/instance_pose.py
       - src/depthcast/models/fpn.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/geometry
       - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
@@ -438,9 +457,14 @@ stages:
       deps:
         - src/depthcast/experiments/ch4_instance.py
         - src/depthcast/experiments/ch4_masks.py
-        - src/depthcast/experiments/ch4.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/instances.py
+        - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/manydepth.py
+        - src/depthcast/depthkit/validation.py
         - src/depthcast/models/instance_depth.py
         - src/depthcast/models/instance_pose.py
+        - src/depthcast/models/instance_segmenter.py
         - src/depthcast/models/fpn.py
         - src/depthcast/models/insta_dm.py
         - src/depthcast/models/manydepth.py
@@ -491,6 +515,7 @@ stages:
       deps:
         - src/depthcast/evaluation/depth.py
         - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
         - src/depthcast/evaluation/kitti_gt.py
         - src/depthcast/metrics/depth.py
         - src/depthcast/models/registry.py
@@ -500,6 +525,21 @@ stages:
         - src/depthcast/data/formats/kitti_odometry.py
         - data/synth/kitti
         - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/instances.py
+        - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/manydepth.py
+        - src/depthcast/depthkit/validation.py
+        - src/depthcast/models/instance_depth.py
+        - src/depthcast/models/instance_pose.py
+        - src/depthcast/models/instance_segmenter.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
+        - src/depthcast/models/manydepth.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/geometry
         - runs/ch4/${item}
       params:
         - data.kitti_root
@@ -528,6 +568,21 @@ stages:
         - src/depthcast/data/formats/synth_gt.py
         - src/depthcast/data/formats/kitti_raw.py
         - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/instances.py
+        - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/manydepth.py
+        - src/depthcast/depthkit/validation.py
+        - src/depthcast/models/instance_depth.py
+        - src/depthcast/models/instance_pose.py
+        - src/depthcast/models/instance_segmenter.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
+        - src/depthcast/models/manydepth.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/geometry
         - data/synth/kitti
         - runs/ch4/${item}
       params:

@@ -22,6 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from depthcast.config import preset
+from depthcast.depthkit.common import autocast
 from depthcast.experiments import ch4
 from depthcast.geometry import pose_vec_to_matrix
 from depthcast.losses.photometric import edge_aware_smoothness
@@ -161,7 +162,7 @@ def run(cfg, timeit) -> dict:
     image = _batch(1, 192, 640)["image"][:, 1]
     for precision in ("fp32", "bf16"):
         def infer():
-            with torch.no_grad(), ch4._autocast(precision, image.device):
+            with torch.no_grad(), autocast(precision, image.device):
                 model.to_depth(model.depth_outputs(image)[0].float())
 
         t = timeit(infer)

@@ -178,7 +178,7 @@ def _batch(seed=0):
 def test_every_study_model_trains_on_a_batch(tiny_cfg, name):
     torch.manual_seed(0)
     model = ci.build_model(tiny_cfg, name)
-    loss_fn = ci.make_loss_fn(name, tiny_cfg)
+    loss_fn = ci.make_loss(model, tiny_cfg)
     loss_fn.at_step(10)                   # past the smoke preset's warm-ups
     loss, logs = loss_fn(model, _batch())
     assert torch.isfinite(loss) and loss > 0
@@ -206,7 +206,7 @@ def test_ours_is_ablation_a7_and_a1_uses_the_resnet_pyramid(tiny_cfg):
 def test_the_warmup_trains_the_first_steps_without_the_automask(tiny_cfg):
     torch.manual_seed(0)
     model = ci.build_model(tiny_cfg, "A5")
-    loss_fn = ci.make_loss_fn("A5", tiny_cfg)
+    loss_fn = ci.make_loss(model, tiny_cfg)
     assert tiny_cfg.instance.automask_warmup == 1
     loss_fn.at_step(0)
     _, warm = loss_fn(model, _batch())
@@ -218,7 +218,7 @@ def test_the_warmup_trains_the_first_steps_without_the_automask(tiny_cfg):
 def test_instance_poses_enter_after_their_warmup(tiny_cfg):
     torch.manual_seed(0)
     model = ci.build_model(tiny_cfg, "ours")
-    loss_fn = ci.make_loss_fn("ours", tiny_cfg)
+    loss_fn = ci.make_loss(model, tiny_cfg)
     assert tiny_cfg.instance.instance_warmup == 1
 
     def head_gets_gradient(step: int) -> bool:

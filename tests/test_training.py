@@ -280,3 +280,75 @@ def test_on_step_start_gets_the_steps_done_also_after_a_resume(tmp_path):
         fit(toy.build_model(0.0), loss_fn, toy.ToyDataset(), cfg, tmp_path / "run", seed=0,
             on_step_start=seen.append)
     assert seen == [0, 1, 2, 3, 4]
+
+
+# ------------------------------------------------------------------------------- weight EMA
+def test_ema_is_the_exponential_average_of_the_steps_and_lives_in_the_checkpoint(tmp_path):
+    """Known answer: with decay d the averaged weights are W_1 after step 1, then d W_ema + (1 - d) W_k."""
+    from depthcast.config import TrainConfig
+    from depthcast.training import RAW_WEIGHTS_NAME
+
+    cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=4, checkpoint_every=2, log_every=1,
+                      num_workers=0, device="cpu", deterministic=True)
+    torch.manual_seed(0)
+    model = toy.build_model(0.0)
+    history = []
+    metrics = fit(model, lambda net, b: (torch.nn.functional.mse_loss(net(b[0]), b[1]), {}), toy.ToyDataset(), cfg,
+                  tmp_path / "run", seed=0, ema_decay=0.5,
+                  on_step_end=lambda step, loss: history.append({k: v.clone() for k, v in model.state_dict().items()}))
+    expected = dict(history[0])
+    for state in history[1:]:
+        expected = {k: 0.5 * expected[k] + 0.5 * state[k] for k in expected}
+    ema, raw = load_file(tmp_path / "run" / WEIGHTS_NAME), load_file(tmp_path / "run" / RAW_WEIGHTS_NAME)
+    for k in expected:
+        torch.testing.assert_close(ema[k], expected[k], rtol=1e-6, atol=1e-7)
+        assert torch.equal(raw[k], history[-1][k])
+    assert metrics["ema_weights_sha256"] == state_dict_sha256(ema) and metrics["weights_sha256"] == state_dict_sha256(raw)
+    ckpt = load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
+    assert ckpt["ema_decay"] == 0.5 and int(ckpt["ema"]["n_averaged"]) == 4
+    with pytest.raises(ConfigError, match="ema_decay"):   # resuming with another decay is refused
+        fit(model, lambda net, b: (net(b[0]).mean(), {}), toy.ToyDataset(), cfg.model_copy(update=dict(max_steps=6)),
+            tmp_path / "run", seed=0, ema_decay=0.9)
+
+
+INSTANCE_TOY = Path(__file__).with_name("instance_study_toy.py")
+
+
+@pytest.fixture(scope="module")
+def ema_kitti(tmp_path_factory):
+    from depthcast.config import SynthKittiConfig
+    from depthcast.data.synth.datasets import render_kitti
+
+    root = tmp_path_factory.mktemp("kitti_ema")
+    render_kitti(SynthKittiConfig(height=64, width=96, train_drives=1, test_drives=1, frames=16, test_every=4,
+                                  texture_detail=1.0, stop_drives=0), root, seed=5, workers=1)
+    return root
+
+
+def _instance_run(root: Path, run_dir: Path, **env: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(INSTANCE_TOY), str(root), str(run_dir)], env=_env(**env),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+@pytest.mark.timeout(8 * SUBPROCESS_TIMEOUT)
+def test_instance_study_with_ema_resumes_after_sigkill_to_the_uninterrupted_weights(ema_kitti, tmp_path):
+    """ch4_instance.train (A6, renderer masks, EMA 0.9; 4 steps, checkpoints at 2 and 4) killed by a real
+    SIGKILL in step 4, after step 3 was trained past the step-2 checkpoint; the same command again ends
+    with the uninterrupted run's EMA weights, raw weights and metrics, byte for byte."""
+    from depthcast.training import RAW_WEIGHTS_NAME
+
+    full_dir, cut_dir = tmp_path / "full", tmp_path / "cut"
+    full = _instance_run(ema_kitti, full_dir)
+    rc, out, err = _finish(_instance_run(ema_kitti, cut_dir, TOY_KILL_AFTER_CHECKPOINT="1"))
+    assert rc == -signal.SIGKILL and "RESULT" not in out, err[-3000:]
+    assert torch.load(cut_dir / CHECKPOINT_NAME, weights_only=True)["step"] == 2
+    assert not (cut_dir / WEIGHTS_NAME).exists() and not (cut_dir / METRICS_NAME).exists()
+    resumed = _ok(_instance_run(ema_kitti, cut_dir))
+    uninterrupted = _ok(full)
+    assert resumed["resumed_from_step"] == 2 and uninterrupted["resumed_from_step"] == 0
+    assert _without_resume(resumed) == _without_resume(uninterrupted)
+    for name in (WEIGHTS_NAME, RAW_WEIGHTS_NAME, METRICS_NAME):
+        assert (cut_dir / name).read_bytes() == (full_dir / name).read_bytes(), name
+    ema, raw = load_file(full_dir / WEIGHTS_NAME), load_file(full_dir / RAW_WEIGHTS_NAME)
+    assert state_dict_sha256(ema) != state_dict_sha256(raw)   # the EMA is not the raw weights
+    assert uninterrupted["ema_weights_sha256"] == state_dict_sha256(ema)

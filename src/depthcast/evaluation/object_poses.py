@@ -33,6 +33,7 @@ from depthcast.claims.bootstrap import bootstrap_mean
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import sequence_name
 from depthcast.errors import UserError
+from depthcast.depthkit.instances import INSTANCE_ID_BASE, Instances, instances_from_ids
 from depthcast.evaluation.depth import Drives, item_id, read_test_split
 from depthcast.experiments import ch4_instance as ci
 from depthcast.io import atomic_write_json, atomic_write_text
@@ -63,17 +64,14 @@ def load_model(name: str, params) -> torch.nn.Module:
     return model.eval()
 
 
-def _predict(model, name: str, batch: dict[str, torch.Tensor], inst: ci.Instances) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(instance_poses (B, N, S, 4, 4), depth (B, 1, H, W))`` of the model."""
+def _predict(model, name: str, batch: dict[str, torch.Tensor], inst: Instances, params) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(instance_poses (B, N, S, 4, 4), depth (B, 1, H, W))`` of the model: its family's forward
+    pass given the instances (:mod:`depthcast.depthkit.instance`)."""
     t, s_pos = 1, [0, 2]
     images, K = batch["image"], batch["K"]
+    family = ci.make_loss(model, params.ch4)
     with torch.no_grad():
-        if name == "insta_dm":
-            both = inst.source_valid & inst.valid[:, None]
-            out = model(images[:, t], images[:, s_pos], K, inst.masks.float(), inst.source_masks.float(), both,
-                        ci.SOURCE_IS_EARLIER)
-        else:
-            out = model(images[:, t], images[:, s_pos], inst.boxes, inst.valid)
+        out = family.forward(model, images, K, t, s_pos, ci.SOURCE_IS_EARLIER, inst)
     return out.instance_poses.float(), out.depths[0].float()
 
 
@@ -106,8 +104,8 @@ def evaluate(name: str, params, results: Path = RESULTS, progress: bool = True) 
             "K": torch.stack([torch.from_numpy(snip[1]["K"]) for snip in snippets]),
         }
         ids = torch.stack([torch.stack([torch.from_numpy(f["instance"]).long() for f in snip]) for snip in snippets])
-        inst = ci.instances_from_ids(ids[:, 1], ids[:, [0, 2]], inst_cfg.max_instances, inst_cfg.min_instance_pixels)
-        poses, depth = _predict(model, name, batch, inst)
+        inst = instances_from_ids(ids[:, 1], ids[:, [0, 2]], inst_cfg.max_instances, inst_cfg.min_instance_pixels)
+        poses, depth = _predict(model, name, batch, inst, params)
         for b, e in enumerate(batch_entries):
             drive = drives(e.folder)
             if e.folder not in tables:
@@ -119,7 +117,7 @@ def evaluate(name: str, params, results: Path = RESULTS, progress: bool = True) 
             for n in range(inst.ids.shape[1]):
                 if not inst.valid[b, n]:
                     continue
-                track = int(inst.ids[b, n]) % ci.INSTANCE_ID_BASE
+                track = int(inst.ids[b, n]) % INSTANCE_ID_BASE
                 for j, offset in enumerate((-1, 1)):
                     s = e.frame + offset
                     obj_t, obj_s = objects.get(e.frame, {}).get(track), objects.get(s, {}).get(track)

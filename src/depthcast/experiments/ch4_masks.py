@@ -6,7 +6,7 @@ are made disjoint (the highest score keeps a pixel), resized to the depth networ
 target's largest-scoring ``n_max`` kept, and each source's detections matched to them one to one
 by mask IoU (Hungarian assignment, :func:`~depthcast.models.insta_dm.match_instances`; at 10 Hz an
 object moves a few pixels between frames). The result has the layout of the renderer-mask path
-(:class:`~depthcast.experiments.ch4_instance.Instances`), so every model trains the same way.
+(:class:`~depthcast.depthkit.instances.Instances`), so every model trains the same way.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from depthcast.experiments.ch4_instance import Instances
+from depthcast.depthkit.instances import Instances
 from depthcast.models.instance_depth import pad_instances
 from depthcast.models.insta_dm import gather_matched, match_instances
 

@@ -274,6 +274,11 @@ class ManyDepthModel(nn.Module):
     def to_depth(self, sigma: torch.Tensor) -> torch.Tensor:
         return sigmoid_to_depth(sigma, self.options.min_depth, self.options.max_depth)
 
+    def depth_outputs(self, image: torch.Tensor) -> list[torch.Tensor]:
+        """The single-frame teacher's sigmoid maps of ``image`` ``(B, 3, H, W)`` (the multi-frame
+        network needs past frames and intrinsics: :func:`depthcast.depthkit.manydepth.multi_frame_predictor`)."""
+        return self.teacher_decoder(self.teacher_encoder(image))
+
     def poses(self, target: torch.Tensor, sources: torch.Tensor, source_is_earlier: Sequence[bool]) -> torch.Tensor:
         """``(B, s, 4, 4)`` ``T_s_t`` from the PoseNet fed each pair in temporal order (as ch4's baseline)."""
         B, S = sources.shape[:2]

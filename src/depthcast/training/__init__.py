@@ -12,11 +12,12 @@ from .checkpoint import (
     state_dict_sha256,
 )
 from .distributed import DistInfo, all_reduce_mean, choose_device, local_batch_size, setup, teardown
-from .loop import METRICS_NAME, WEIGHTS_NAME, NonFiniteLossError, fit, to_device
+from .loop import METRICS_NAME, RAW_WEIGHTS_NAME, WEIGHTS_NAME, NonFiniteLossError, fit, to_device
 
 __all__ = [
     "CHECKPOINT_NAME",
     "METRICS_NAME",
+    "RAW_WEIGHTS_NAME",
     "WEIGHTS_NAME",
     "CheckpointError",
     "DistInfo",

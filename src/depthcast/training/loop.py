@@ -6,10 +6,16 @@ rank. ``loss_fn`` must call ``model(...)`` (the DDP wrapper's forward), not ``mo
 
 Run-directory layout (written by rank 0 only)::
 
-    checkpoint.pt        latest checkpoint, replaced atomically; loads with weights_only=True
-    dvclive/             curves for ``dvc plots`` (plots/metrics/train/*.tsv)
-    model.safetensors    final weights                       } written last, so their presence
-    train_metrics.json   final loss, steps, weights digest   } means the run finished
+    checkpoint.pt          latest checkpoint, replaced atomically; loads with weights_only=True
+    dvclive/               curves for ``dvc plots`` (plots/metrics/train/*.tsv)
+    model.safetensors      final weights (the EMA's, with ``ema_decay``)  } written last, so their
+    raw_model.safetensors  with ``ema_decay``: the optimised weights      } presence means the
+    train_metrics.json     final loss, steps, weights digests             } run finished
+
+Weight EMA (``fit(ema_decay=d)``): after every optimiser step ``W_ema <- d W_ema + (1 - d) W``
+(the first step copies; buffers averaged too: ``torch.optim.swa_utils.AveragedModel`` with
+``get_ema_multi_avg_fn``). Its state is part of the checkpoint, so a resumed run averages exactly
+as an uninterrupted one. Validation scores the optimised weights.
 
 Resuming: the same command on the same ``run_dir`` continues from ``checkpoint.pt``. Sample order
 depends only on (seed, epoch) and every RNG state is restored, so a resumed run ends with the same
@@ -32,6 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from depthcast.config import ConfigError, TrainConfig
@@ -47,6 +54,7 @@ OptimizerFactory = Callable[[nn.Module], torch.optim.Optimizer]
 SchedulerFactory = Callable[[torch.optim.Optimizer], Any]
 
 WEIGHTS_NAME = "model.safetensors"
+RAW_WEIGHTS_NAME = "raw_model.safetensors"   # written beside the EMA weights when fit averages
 METRICS_NAME = "train_metrics.json"
 
 
@@ -141,6 +149,7 @@ def fit(
     on_step_start: Callable[[int], None] | None = None,
     validate: Callable[[nn.Module], Mapping[str, float]] | None = None,
     validate_every: int = 0,
+    ema_decay: float = 0.0,
 ) -> dict[str, Any]:
     """Train ``model`` in place for ``cfg.max_steps`` optimiser steps; resume from ``run_dir`` if possible.
 
@@ -150,6 +159,8 @@ def fit(
     ``on_step_end(step, loss)`` runs on every rank after each step (and after that step's
     checkpoint). ``validate(model)`` runs every ``validate_every`` steps and at the last one, in
     eval mode without gradients; its scalars join the curves as ``val/<name>``.
+    ``ema_decay`` in (0, 1): keep an exponential moving average of the weights (module doc), written
+    as ``model.safetensors`` with the raw weights as ``raw_model.safetensors``; 0 = off.
     A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as
     a lone process or under ``torchrun`` (DDP), where
     ``cfg.batch_size`` is the global batch. Returns the final metrics (as written to
@@ -160,7 +171,8 @@ def fit(
                 torch.is_deterministic_algorithms_warn_only_enabled())
     try:
         return _fit(info, model, loss_fn, dataset, cfg, Path(run_dir), seed, optimizer_factory,
-                    scheduler_factory, collate_fn, on_step_end, validate, validate_every, on_step_start)
+                    scheduler_factory, collate_fn, on_step_end, validate, validate_every, on_step_start,
+                    ema_decay)
     finally:
         torch.use_deterministic_algorithms(prev_det[0], warn_only=prev_det[1])
         dd.teardown(info)
@@ -168,17 +180,21 @@ def fit(
 
 def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: Path, seed: int,
          optimizer_factory, scheduler_factory, collate_fn, on_step_end, validate=None,
-         validate_every: int = 0, on_step_start=None) -> dict[str, Any]:
+         validate_every: int = 0, on_step_start=None, ema_decay: float = 0.0) -> dict[str, Any]:
     local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
     set_deterministic(cfg)
     ck.seed_everything(seed + info.rank)  # ranks differ (dropout), the sampler's seed does not
 
+    if not 0.0 <= ema_decay < 1.0:
+        raise ValueError(f"ema_decay must be in [0, 1), got {ema_decay}")
     model.to(info.device)
     optimizer = (optimizer_factory or _default_optimizer(cfg))(model)
     scheduler = scheduler_factory(optimizer) if scheduler_factory else None
+    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(ema_decay), use_buffers=True) if ema_decay else None
 
     ckpt_path = run_dir / ck.CHECKPOINT_NAME
-    step, epoch, batch_in_epoch, last_loss = _resume(info, ckpt_path, model, optimizer, scheduler, cfg, seed)
+    step, epoch, batch_in_epoch, last_loss = _resume(info, ckpt_path, model, optimizer, scheduler, cfg, seed,
+                                                     ema, ema_decay)
     start_step, last_ckpt_step = step, step
 
     net: nn.Module = model
@@ -192,7 +208,8 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
 
     def save() -> None:
         save_state(info, ckpt_path, step=step, epoch=epoch, batch_in_epoch=batch_in_epoch, model=model,
-                   optimizer=optimizer, scheduler=scheduler, loss=last_loss, seed=seed, cfg=cfg)
+                   optimizer=optimizer, scheduler=scheduler, loss=last_loss, seed=seed, cfg=cfg, ema=ema,
+                   ema_decay=ema_decay)
 
     curves = Curves(run_dir / "dvclive", enabled=info.is_main, total=cfg.max_steps, start_step=step,
                     resume=start_step > 0)
@@ -220,6 +237,8 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
                 optimizer.step()
                 if scheduler is not None:
                     scheduler.step()
+                if ema is not None:
+                    ema.update_parameters(model)
                 step, batch_in_epoch, last_loss = step + 1, batch_in_epoch + 1, value
                 if batch_in_epoch == batches_per_epoch:
                     epoch, batch_in_epoch = epoch + 1, 0
@@ -247,7 +266,8 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
                 if step >= cfg.max_steps:
                     break
 
-        metrics = write_final(info, run_dir, model, step=step, loss=last_loss, seed=seed, cfg=cfg)
+        metrics = write_final(info, run_dir, model, step=step, loss=last_loss, seed=seed, cfg=cfg,
+                              ema=ema, ema_decay=ema_decay)
     finally:
         curves.close()
     dd.barrier()  # when fit returns on any rank, rank 0's files are complete
@@ -268,12 +288,13 @@ def start_run_dir(info: dd.DistInfo, run_dir: Path, step: int, cfg: TrainConfig)
     if info.is_main and step < cfg.max_steps:
         run_dir.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(run_dir)
-        for name in (METRICS_NAME, WEIGHTS_NAME):
+        for name in (METRICS_NAME, WEIGHTS_NAME, RAW_WEIGHTS_NAME):
             (run_dir / name).unlink(missing_ok=True)
 
 
 def save_state(info: dd.DistInfo, path: Path, *, step: int, epoch: int, batch_in_epoch: int, model, optimizer,
-               scheduler, loss: float, seed: int, cfg: TrainConfig) -> None:
+               scheduler, loss: float, seed: int, cfg: TrainConfig, ema: AveragedModel | None = None,
+               ema_decay: float = 0.0) -> None:
     """Write the checkpoint (collective: every rank calls it, rank 0 writes)."""
     rngs = dd.all_gather_object(ck.capture_rng())
     if info.is_main:
@@ -283,19 +304,38 @@ def save_state(info: dd.DistInfo, path: Path, *, step: int, epoch: int, batch_in
             "scheduler": scheduler.state_dict() if scheduler is not None else None,
             "rng": rngs, "loss": loss, "seed": seed, "world_size": info.world_size,
             "global_batch_size": cfg.batch_size,
+            "ema_decay": float(ema_decay), "ema": ema.state_dict() if ema is not None else None,
         })
 
 
+def _cpu_state(module: nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().cpu().contiguous().clone() for k, v in module.state_dict().items()}
+
+
 def write_final(info: dd.DistInfo, run_dir: Path, model: nn.Module, *, step: int, loss: float, seed: int,
-                cfg: TrainConfig) -> dict[str, Any]:
-    """The final weights and ``train_metrics.json`` (rank 0), written last; returns the metrics."""
-    final = {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
+                cfg: TrainConfig, ema: AveragedModel | None = None, ema_decay: float = 0.0) -> dict[str, Any]:
+    """The final weights and ``train_metrics.json`` (rank 0), written last; returns the metrics.
+
+    ``weights_sha256`` digests the optimised weights; with an EMA, ``model.safetensors`` holds the
+    averaged ones (``ema_weights_sha256``) and ``raw_model.safetensors`` the optimised ones, both
+    written (atomically) before ``train_metrics.json``.
+    """
+    final = _cpu_state(model)
     metrics = {"steps": step, "final_loss": loss, "weights_sha256": ck.state_dict_sha256(final),
                "world_size": info.world_size, "global_batch_size": cfg.batch_size, "seed": seed}
+    averaged = _cpu_state(ema.module) if ema is not None else None
+    if averaged is not None:
+        metrics.update(ema_decay=float(ema_decay), ema_weights_sha256=ck.state_dict_sha256(averaged))
     if info.is_main:
         from safetensors.torch import save as st_save
 
-        atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata={"step": str(step)})))
+        # one metadata key only: safetensors writes several in a per-process random order (not byte-stable)
+        meta = {"step": str(step)}
+        if averaged is not None:
+            atomic_write(run_dir / RAW_WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata=meta)))
+            atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(averaged, metadata=meta)))
+        else:
+            atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata=meta)))
         atomic_write_json(run_dir / METRICS_NAME, metrics, sort_keys=True)
     return metrics
 
@@ -311,7 +351,7 @@ def _mean_logs(logs: Mapping[str, Any], device: torch.device) -> dict[str, float
 
 
 def _resume(info: dd.DistInfo, ckpt_path: Path, model: nn.Module, optimizer, scheduler, cfg: TrainConfig,
-            seed: int) -> tuple[int, int, int, float]:
+            seed: int, ema: AveragedModel | None = None, ema_decay: float = 0.0) -> tuple[int, int, int, float]:
     """Load ``ckpt_path`` if it exists; return (step, epoch, batch_in_epoch, last loss).
 
     Rank 0 reads the checkpoint and hands it to the others, so no shared disk is needed.
@@ -329,7 +369,13 @@ def _resume(info: dd.DistInfo, ckpt_path: Path, model: nn.Module, optimizer, sch
         if then is not None and now != then:
             raise ConfigError(f"{key}: {now} differs from {then} in {ckpt_path}; resume with the same "
                               f"value or use a fresh run directory")
+    then_decay = float(state.get("ema_decay") or 0.0)
+    if then_decay != float(ema_decay):
+        raise ConfigError(f"ema_decay: {ema_decay} differs from {then_decay} in {ckpt_path}; resume with the "
+                          f"same value or use a fresh run directory")
     model.load_state_dict(state["model"])
+    if ema is not None:
+        ema.load_state_dict(state["ema"])
     optimizer.load_state_dict(state["optimizer"])
     if scheduler is not None and state.get("scheduler") is not None:
         scheduler.load_state_dict(state["scheduler"])
