@@ -23,11 +23,13 @@ synth:
     frames: 80
     test_every: 2
     stop_drives: 3
+    texture_detail: 1.0
   kitti_odometry:
     height: 96
     width: 320
     sequences: 11
     frames: 60
+    texture_detail: 1.0
   cityscapes:
     height: 128
     width: 256

@@ -64,7 +64,7 @@ def tiny_kitti_params(tmp_path_factory):
     from depthcast.data.synth.datasets import render_kitti
 
     root = tmp_path_factory.mktemp("kitti")
-    render_kitti(SynthKittiConfig(height=48, width=160, train_drives=1, test_drives=1, frames=16, test_every=4,
+    render_kitti(SynthKittiConfig(height=48, width=160, train_drives=1, test_drives=1, frames=16, test_every=4, texture_detail=1.0,
                                   stop_drives=0), root, seed=5, workers=1)
     p = preset("smoke")
     # from scratch: the smoke preset names the pre-training stage's weights, which no test has made

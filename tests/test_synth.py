@@ -132,24 +132,28 @@ def warp_previous_into(world: W.World, f: int, size=(96, 320), shift_px: float =
     return err, err_rigid, visible, dynamic
 
 
-# The issue asks for < 0.02; the renders do 0.006-0.008. Textures are pre-filtered (smooth), so a
-# warp half a pixel off is only ~1.5x worse (0.009-0.012): the negative control compares the two.
-PHOTOMETRIC_BAR = 0.01
+# The issue asks for < 0.02. Smooth renders do 0.006-0.008; the detailed textures
+# (Style.texture_detail = 1, the KITTI stand-in's) carry more contrast near the 2-pixel limit of
+# the pre-filter, so bilinear resampling leaves 0.009-0.011 (seeds 0-3). A warp half a pixel off
+# is ~1.5x worse in both (the negative control compares the two).
+PHOTOMETRIC_BAR = {0.0: 0.01, 1.0: 0.013}
 
 
+@pytest.mark.parametrize("detail", [0.0, 1.0], ids=["smooth", "detailed"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_gt_warp_reconstructs_the_next_frame(seed):
-    world = W.generate_street(seed, 22, style=W.Style(lead_car_probability=1.0))  # with its lead car
+def test_gt_warp_reconstructs_the_next_frame(seed, detail):
+    world = W.generate_street(seed, 22, style=W.Style(lead_car_probability=1.0, texture_detail=detail))  # lead car
     err, err_rigid, visible, dynamic = warp_previous_into(world, 21)
     assert visible.float().mean() > 0.6
-    assert err[visible].mean() < PHOTOMETRIC_BAR
+    assert err[visible].mean() < PHOTOMETRIC_BAR[detail]
     if dynamic.sum() > 50:  # object poses matter: the rigid warp is worse on moving objects
         assert err[dynamic].mean() < err_rigid[dynamic].mean()
 
 
+@pytest.mark.parametrize("detail", [0.0, 1.0], ids=["smooth", "detailed"])
 @pytest.mark.parametrize("seed", [0, 3])
-def test_a_warp_half_a_pixel_off_is_clearly_worse(seed):
-    world = W.generate_street(seed, 22)
+def test_a_warp_half_a_pixel_off_is_clearly_worse(seed, detail):
+    world = W.generate_street(seed, 22, style=W.Style(texture_detail=detail))
     exact, _, visible, _ = warp_previous_into(world, 21)
     off, _, visible_off, _ = warp_previous_into(world, 21, shift_px=0.5)
     assert exact[visible].mean() < 0.8 * off[visible_off].mean()
@@ -158,7 +162,7 @@ def test_a_warp_half_a_pixel_off_is_clearly_worse(seed):
 @pytest.fixture(scope="module")
 def tiny_kitti(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("kitti")
-    cfg = SynthKittiConfig(height=H, width=WD, train_drives=1, test_drives=1, frames=16, test_every=1,
+    cfg = SynthKittiConfig(height=H, width=WD, train_drives=1, test_drives=1, frames=16, test_every=1, texture_detail=1.0,
                            stop_drives=1)
     render_kitti(cfg, root, seed=3, workers=1)
     return root
@@ -171,7 +175,7 @@ def _digests(root: Path) -> dict[str, str]:
 
 
 def test_output_does_not_depend_on_the_number_of_workers(tiny_kitti, tmp_path):
-    cfg = SynthKittiConfig(height=H, width=WD, train_drives=1, test_drives=1, frames=16, test_every=1,
+    cfg = SynthKittiConfig(height=H, width=WD, train_drives=1, test_drives=1, frames=16, test_every=1, texture_detail=1.0,
                            stop_drives=1)
     render_kitti(cfg, tmp_path, seed=3, workers=2)
     assert _digests(tmp_path) == _digests(tiny_kitti)
@@ -309,7 +313,7 @@ def test_real_kitti_missing_folder_and_intact_copy(tmp_path, tiny_kitti):
 
 def test_real_odometry_is_checked_in_place(tmp_path):
     root = tmp_path / "odometry"
-    render_kitti_odometry(SynthOdometryConfig(height=32, width=96, sequences=11, frames=16), root, 0, 1)
+    render_kitti_odometry(SynthOdometryConfig(height=32, width=96, sequences=11, frames=16, texture_detail=1.0), root, 0, 1)
     proc = _run_prepare_real(tmp_path, root, "kitti_odometry")
     assert proc.returncode == 0, proc.stderr
     (root / "poses" / "04.txt").write_text("1 0 0\n")

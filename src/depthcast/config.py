@@ -135,6 +135,7 @@ class SynthKittiConfig(Size):
     frames: Annotated[int, Field(ge=16)]
     test_every: PositiveInt           # every n-th frame with enough context enters the test list
     stop_drives: NonNegativeInt       # drives that start standing still (Zhou's list drops those frames)
+    texture_detail: Annotated[float, Field(ge=0, le=1)]  # world.Style.texture_detail: 0 smooth, 1 street detail
 
     @model_validator(mode="after")
     def _stops_in_training_drives(self) -> "SynthKittiConfig":
@@ -146,6 +147,7 @@ class SynthKittiConfig(Size):
 class SynthOdometryConfig(Size):
     sequences: Annotated[int, Field(ge=11, le=22)]   # 00-10 as in KITTI odometry (+ test-only 11-21)
     frames: Annotated[int, Field(ge=16)]
+    texture_detail: Annotated[float, Field(ge=0, le=1)]
 
 
 class SynthCityscapesConfig(Size):
@@ -485,16 +487,16 @@ def _synth(scale: str) -> dict:
     if scale == "smoke":
         return dict(seed=0, workers=2,
                     kitti=dict(height=64, width=192, train_drives=2, test_drives=1, frames=24, test_every=4,
-                               stop_drives=1),
-                    kitti_odometry=dict(height=64, width=192, sequences=11, frames=16),
+                               stop_drives=1, texture_detail=1.0),
+                    kitti_odometry=dict(height=64, width=192, sequences=11, frames=16, texture_detail=1.0),
                     cityscapes=dict(height=64, width=128, train=6, val=3, context=3),
                     nyu_v2=dict(height=48, width=64, train=6, test=3),
                     cifar10=dict(train_per_class=4, test_per_class=2),
                     robotcar=dict(height=64, width=96, train_frames=6, test_frames=8))
     return dict(seed=0, workers=2,
                 kitti=dict(height=96, width=320, train_drives=12, test_drives=4, frames=80, test_every=2,
-                           stop_drives=3),
-                kitti_odometry=dict(height=96, width=320, sequences=11, frames=60),
+                           stop_drives=3, texture_detail=1.0),
+                kitti_odometry=dict(height=96, width=320, sequences=11, frames=60, texture_detail=1.0),
                 cityscapes=dict(height=128, width=256, train=240, val=60, context=3),
                 nyu_v2=dict(height=120, width=160, train=320, test=80),
                 cifar10=dict(train_per_class=300, test_per_class=60),

@@ -108,11 +108,47 @@ def periodic_band(x: torch.Tensor, period: float, lo: float, hi: float, fp: torc
     return band(r, lo, hi, fp) + band(r, lo - period, hi - period, fp) + band(r, lo + period, hi + period, fp)
 
 
+def fade_with_footprint(size: float | torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
+    """1 where a detail of ``size`` metres spans >= 4 pixels, 0 below 2 (the fbm octave rule)."""
+    return ((size / fp - 2.0) / 2.0).clamp(0, 1)
+
+
+def cells(u: torch.Tensor, v: torch.Tensor, width: float, height: float, joint: float, seed, fp: torch.Tensor,
+          stagger: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """A wall of bricks / blocks / slabs: (joint coverage (P,), per-cell tone (P,) in [0, 1]).
+
+    Rows of ``height``, cells of ``width`` (every other row shifted by half a cell when
+    ``stagger``), joints ``joint`` wide and box-filtered like the stripes. A cell's tone is a
+    hash of its index, faded to 0.5 where cells get smaller than a few pixels: the tone jumps
+    only inside a joint, and never aliases.
+    """
+    row = torch.floor(v / height)
+    shifted = u + (torch.remainder(row, 2) * (width / 2) if stagger else 0.0)
+    col = torch.floor(shifted / width)
+    joints = torch.maximum(periodic_band(v, height, 0.0, joint, fp), periodic_band(shifted, width, 0.0, joint, fp))
+    tone = _hash(col.long(), row.long(), seed)
+    return joints, 0.5 + (tone - 0.5) * fade_with_footprint(height, fp)
+
+
+def soft_step(x: torch.Tensor, edge: float, fp: torch.Tensor, slope: float) -> torch.Tensor:
+    """Anti-aliased ``x > edge`` for a field that changes by about ``slope`` per metre."""
+    return ((x - edge) / (0.02 + slope * fp) + 0.5).clamp(0, 1)
+
+
 # --------------------------------------------------------------------------------- albedo
 def _lerp(a, b, w):
     a = torch.as_tensor(a, dtype=torch.float32)
     b = torch.as_tensor(b, dtype=torch.float32)
     return a + (b - a) * w[..., None]
+
+
+def _asphalt_detail(xy: torch.Tensor, fp: torch.Tensor, seed: int, k: float) -> torch.Tensor:
+    """Brightness factor (P,) of detailed asphalt: fine grain, repair patches, tar-sealed cracks."""
+    grain = fbm(xy, seed + 11, 0.8, 5, fp)
+    patches = soft_step(fbm(xy, seed + 12, 5.0, 3, fp), 0.6, fp, 0.2)
+    crack = fbm(xy, seed + 13, 3.0, 2, fp)
+    cracks = band(crack, 0.49, 0.51, fp / 3.0 + 1e-3)   # the noise moves ~1/3 per metre: about 6 cm wide
+    return 1 + k * (1.3 * (grain - 0.5) - 0.3 * patches - 0.5 * cracks)
 
 
 def ground_albedo(s: torch.Tensor, d: torch.Tensor, xy: torch.Tensor, fp: torch.Tensor, style: W.Style,
@@ -135,6 +171,8 @@ def ground_albedo(s: torch.Tensor, d: torch.Tensor, xy: torch.Tensor, fp: torch.
     if len(i):
         grain = fbm(xy[i], seed + 1, 3.0, 5, fp[i])
         asphalt = style.asphalt * (0.75 + 0.5 * grain) * (1 - light.wet)
+        if style.texture_detail:
+            asphalt = asphalt * _asphalt_detail(xy[i], fp[i], seed, style.texture_detail)
         road = torch.stack([asphalt, asphalt, asphalt * 1.04], -1)
         # lane markings: dashed centre line, solid lane edges (at the parking strip)
         centre = band(d[i], -0.075, 0.075, fp[i]) * periodic_band(s[i], 9.0, 0.0, 3.0, fp[i])
@@ -149,6 +187,10 @@ def ground_albedo(s: torch.Tensor, d: torch.Tensor, xy: torch.Tensor, fp: torch.
     if len(i):
         joints = periodic_band(s[i], 0.8, 0.0, 0.04, fp[i]) + periodic_band(d[i], 0.8, 0.0, 0.04, fp[i])
         sw = 0.52 * (0.85 + 0.3 * fbm(xy[i], seed + 2, 2.0, 4, fp[i])) * (1 - 0.25 * joints.clamp(0, 1))
+        if style.texture_detail:  # paving slabs of their own tone, darker joints
+            k = style.texture_detail
+            slab_joints, tone = cells(s[i], d[i], 0.8, 0.8, 0.04, seed + 7, fp[i], stagger=False)
+            sw = sw * (1 + k * (0.5 * (tone - 0.5) - 0.3 * slab_joints))
         sidewalk = torch.stack([sw, sw * 0.98, sw * 0.95], -1)
         if snow:
             cover = snow(i, 1.0)
@@ -159,6 +201,9 @@ def ground_albedo(s: torch.Tensor, d: torch.Tensor, xy: torch.Tensor, fp: torch.
         veg = fbm(xy[i], seed + 3, 4.0, 5, fp[i])
         terrain = _lerp((0.25, 0.34, 0.14), (0.38, 0.32, 0.2), veg) * \
             (0.8 + 0.4 * fbm(xy[i], seed + 4, 0.8, 3, fp[i]))[:, None]
+        if style.texture_detail:  # grass tufts and bare patches
+            k = style.texture_detail
+            terrain = terrain * (1 + k * (0.8 * fbm(xy[i], seed + 8, 0.4, 4, fp[i]) - 0.4))[:, None]
         if light.snow:
             terrain = terrain * 0.1 + 0.85
         albedo[i] += terrain * w_terrain[i, None]
@@ -178,13 +223,18 @@ def face_coords(local: torch.Tensor, axis: torch.Tensor, half: torch.Tensor) -> 
 
 def box_albedo(local: torch.Tensor, axis: torch.Tensor, sign: torch.Tensor, fp: torch.Tensor,
                material: torch.Tensor, colour: torch.Tensor, half: torch.Tensor, seed: torch.Tensor,
-               light: Lighting) -> tuple[torch.Tensor, torch.Tensor]:
-    """Albedo (P,3) and emitted light (P,3) of box surfaces from their box-frame hit points."""
+               light: Lighting, detail: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Albedo (P,3) and emitted light (P,3) of box surfaces from their box-frame hit points.
+
+    ``detail`` is :attr:`Style.texture_detail` (0: the smooth look).
+    """
     uv, height = face_coords(local, axis, half)
     base = colour.to(torch.float32)
     out = base * (0.85 + 0.3 * fbm(uv + seed[:, None].float() * 0.01, seed, 1.5, 4, fp))[:, None]
     emit = torch.zeros_like(out)
     vertical = axis != 2
+    if detail:
+        out = _box_detail(out, uv, axis, sign, fp, material, half, seed, detail)
     # façades: a grid of windows above the ground floor; at night some are lit
     fac = (material == W.MAT_FACADE) & vertical
     if bool(fac.any()):
@@ -231,6 +281,72 @@ def box_albedo(local: torch.Tensor, axis: torch.Tensor, sign: torch.Tensor, fp: 
         roof = (axis == 2) & (sign > 0)
         out[roof] = 0.9
     return out.clamp(0, 1), emit
+
+
+def _box_detail(out: torch.Tensor, uv: torch.Tensor, axis: torch.Tensor, sign: torch.Tensor, fp: torch.Tensor,
+                material: torch.Tensor, half: torch.Tensor, seed: torch.Tensor, k: float) -> torch.Tensor:
+    """Street detail on boxes (before windows and car parts are painted over it).
+
+    Façades are brick, stone blocks or plaster (by their texture seed), with a dark plinth,
+    shop fronts and coloured shop signs on the ground floor; trunks get bark, crowns finer
+    leaves, car bodies a waist-line highlight and door seams, car ends a number plate.
+    """
+    out = out.clone()
+    vertical = axis != 2
+    fac = (material == W.MAT_FACADE) & vertical
+    if bool(fac.any()):
+        u = uv[fac, 0] + half[fac, 0] + half[fac, 1]   # >= 0 along the face
+        v, f, sd = uv[fac, 1], fp[fac], seed[fac]
+        kind = torch.remainder(sd, 3)
+        brick_j, brick_t = cells(u, v, 0.5, 0.25, 0.03, sd + 21, f)
+        stone_j, stone_t = cells(u, v, 1.2, 0.6, 0.05, sd + 22, f)
+        plaster = fbm(torch.stack([u, v], -1), sd + 23, 1.0, 6, f) - 0.5
+        stains = fbm(torch.stack([u * 0.5, v], -1), sd + 24, 4.0, 2, f) - 0.5
+        factor = torch.where(kind == 0, 1 + 0.7 * (brick_t - 0.5) - 0.45 * brick_j,
+                             torch.where(kind == 1, 1 + 0.5 * (stone_t - 0.5) - 0.5 * stone_j,
+                                         1 + 1.1 * plaster)) + 0.5 * stains
+        plinth = band(v, -1.0, 0.5, f)
+        factor = factor * (1 - 0.45 * plinth)
+        # ground floor (0.6-3.0 m): per 3-m bay a shop window below a sign, or a plain wall
+        bay = torch.floor(u / 3.0)
+        shop = _hash(bay.long(), torch.zeros_like(bay).long(), sd + 25) > 0.45
+        front = band(v, 0.6, 2.3, f) * periodic_band(u, 3.0, 0.4, 2.6, f) * shop.float()
+        sign = band(v, 2.45, 2.95, f) * periodic_band(u, 3.0, 0.2, 2.8, f) * shop.float()
+        hue = _hash(bay.long(), torch.ones_like(bay).long(), sd + 26)
+        sign_rgb = torch.stack([0.2 + 0.7 * hue, 0.9 - 0.6 * hue, 0.3 + 0.5 * (1 - (2 * hue - 1).abs())], -1)
+        letters = periodic_band(u, 0.35, 0.0, 0.18, f) * band(v, 2.6, 2.8, f) * fade_with_footprint(0.18, f)
+        sign_rgb = sign_rgb * (1 - 0.7 * letters[:, None])
+        albedo = out[fac] * (1 + k * (factor - 1))[:, None]
+        glass = torch.tensor([0.12, 0.14, 0.17]) * (0.7 + 0.6 * fbm(torch.stack([u, v], -1), sd + 27, 2.0, 3, f))[:, None]
+        albedo = albedo * (1 - k * front[:, None]) + glass * (k * front[:, None])
+        albedo = albedo * (1 - k * sign[:, None]) + sign_rgb * (k * sign[:, None])
+        # window frames and sills (the windows are painted on top, inside the frames)
+        frame = periodic_band(u, 3.0, 0.7, 2.3, f) * periodic_band(v, 3.2, 0.8, 2.6, f) * (v > 2.8).float()
+        albedo = albedo * (1 - 0.8 * k * frame[:, None]) + 0.85 * (0.8 * k * frame[:, None])
+        out[fac] = albedo
+    trunk = material == W.MAT_TRUNK
+    if bool(trunk.any()):
+        bark = fbm(uv[trunk] * torch.tensor([4.0, 0.7]), seed[trunk] + 28, 0.5, 4, fp[trunk])
+        out[trunk] = out[trunk] * (1 + k * (1.0 * bark - 0.5))[:, None]
+    crown = material == W.MAT_CROWN
+    if bool(crown.any()):
+        leaves = fbm(uv[crown], seed[crown] + 29, 0.25, 4, fp[crown])
+        out[crown] = out[crown] * (1 + k * (1.2 * leaves - 0.6))[:, None]
+    car = (material == W.MAT_CAR) & vertical
+    if bool(car.any()):
+        u, v, f = uv[car, 0], uv[car, 1], fp[car]
+        side = (axis[car] == 1).float()
+        ends = (axis[car] == 0).float()
+        waist = band(v, 0.55, 0.68, f) * side
+        seams = (band(u, -0.35, -0.32, f) + band(u, 0.55, 0.58, f)) * band(v, 0.3, 0.8, f) * side
+        plate = band(u, -0.26, 0.26, f) * band(v, 0.35, 0.47, f) * ends
+        dirt = fbm(torch.stack([u, v], -1), seed[car] + 30, 0.6, 4, f) - 0.5
+        tall = (half[car, 2] > 1.0).float() * side   # lorries and buses: ribbed panels
+        ribs = periodic_band(u, 1.1, 0.0, 0.08, f) * tall
+        factor = 1 + 0.35 * waist - 0.5 * seams.clamp(0, 1) + 0.6 * dirt - 0.35 * ribs
+        albedo = out[car] * (1 + k * (factor - 1))[:, None]
+        out[car] = albedo * (1 - k * plate[:, None]) + 0.9 * (k * plate[:, None])
+    return out.clamp(0, 1)
 
 
 # --------------------------------------------------------------------------------- light

@@ -70,7 +70,8 @@ def _improved_gt(depth: np.ndarray, K: np.ndarray, T_cam2_cam: np.ndarray) -> np
 
 
 def _kitti_drive(root: str, drive: int, seed: int, cfg, stop: bool) -> dict:
-    world = W.generate_street(seed, cfg.frames, stop_frames=max(2, cfg.frames // 6) if stop else 0)
+    world = W.generate_street(seed, cfg.frames, stop_frames=max(2, cfg.frames // 6) if stop else 0,
+                              style=W.Style(texture_detail=cfg.texture_detail))
     size = (cfg.height, cfg.width)
     K = world.rig.K(*size)
     calib = kitti_raw.KittiCalib.from_rig(K, (cfg.width, cfg.height), world.rig.baseline, T_CAM_VELO, T_VELO_IMU)
@@ -124,7 +125,7 @@ def render_kitti(cfg, root: Path, seed: int, workers: int) -> dict:
 
 # --------------------------------------------------------------------------------- odometry
 def _odometry_sequence(root: str, seq: int, seed: int, cfg) -> int:
-    world = W.generate_street(seed, cfg.frames)
+    world = W.generate_street(seed, cfg.frames, style=W.Style(texture_detail=cfg.texture_detail))
     size = (cfg.height, cfg.width)
     K = world.rig.K(*size)
     raw = kitti_raw.KittiCalib.from_rig(K, (cfg.width, cfg.height), world.rig.baseline, T_CAM_VELO, T_VELO_IMU)

@@ -87,7 +87,8 @@ def shade(world: W.World, boxes: W.Boxes, origin: np.ndarray, dirs_world: torch.
         albedo[b], emit[b] = A.box_albedo(
             hit.local[b], hit.axis[b], hit.sign[b], footprint[b],
             torch.as_tensor(boxes.material[bi]), torch.as_tensor(boxes.colour[bi], dtype=torch.float32),
-            torch.as_tensor(boxes.half[bi], dtype=torch.float32), torch.as_tensor(boxes.tex_seed[bi]), light)
+            torch.as_tensor(boxes.half[bi], dtype=torch.float32), torch.as_tensor(boxes.tex_seed[bi]), light,
+            world.style.texture_detail)
         train_id[b] = torch.as_tensor(boxes.train_id[bi])
     e = A.irradiance(points, normals, world.sun, light, world.lamps, headlight)
     rgb = albedo * e[:, None] * light.exposure + emit

@@ -56,6 +56,10 @@ class Style:
         (0.50, 0.52, 0.55), (0.15, 0.40, 0.20), (0.80, 0.60, 0.10),
     )
     asphalt: float = 0.24
+    # 0: the smooth look (+-15 % low-frequency noise); 1: street detail at every scale (brick,
+    # stone and plaster façades, shop signs, paving slabs, asphalt patches, stronger grain), which
+    # is what gives self-supervision a photometric signal (appearance.py)
+    texture_detail: float = 0.0
     trees_per_100m: float = 5.0
     poles_per_100m: float = 4.0
     signs_per_100m: float = 1.5
