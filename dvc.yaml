@@ -357,7 +357,6 @@ stages:
       - src/depthcast/metrics/depth.py
       - src/depthcast/training
       - data/synth/kitti
-      - runs/pretrain/resnet18/model.safetensors  # the weights only (the run's curves carry timings)
     params:
       - seed
       - data.kitti_root
@@ -368,6 +367,8 @@ stages:
       - ch4.loss
       - ch4.train
       - ch4.precision
+      - ch4.threads
+      - ch4.stereo
       - ch4.lr_decay_at
       - ch4.augment
       - ch4.automask_warmup
@@ -482,7 +483,9 @@ stages:
         - src/depthcast/metrics/depth.py
         - src/depthcast/training
         - data/synth/kitti
-        - runs/pretrain/resnet18/model.safetensors
+        # the baseline's trained encoders: every study model's starting point (cpu / smoke presets)
+        - runs/ch4/monodepth2/depth_encoder.safetensors
+        - runs/ch4/monodepth2/pose_encoder.safetensors
       params:
         - seed
         - data.kitti_root
@@ -491,6 +494,7 @@ stages:
         - eval
         - ch4.loss
         - ch4.precision
+        - ch4.threads
         - ch4.augment
         - ch4.instance
       outs:
@@ -636,6 +640,8 @@ stages:
       - results/ch4/object_poses/insta_dm.json
       - results/ch4/object_poses/insta_dm.csv
       - results/ch4/segmenter/mask_quality.json
+      - results/bench/ch4_convergence.json   # the depth-kit study (benchmarks/, committed)
+      - results/bench/ch4_train_step.json
       - runs/ch4/monodepth2
       - src/depthcast/report
       - src/depthcast/experiments/ch4_instance.py

@@ -313,7 +313,7 @@ pretrain:
 ch4:
   model:
     encoder: resnet18
-    encoder_weights: runs/pretrain/resnet18/model.safetensors
+    encoder_weights: null
     decoder_channels:
     - 16
     - 32
@@ -321,9 +321,10 @@ ch4:
     - 128
     - 256
     pose_encoder: resnet18
-    pose_weights: runs/pretrain/resnet18/model.safetensors
+    pose_weights: null
     min_depth: 0.1
     max_depth: 100.0
+    initial_sigmoid: null
   loss:
     ssim_alpha: 0.15
     smoothness: 0.001
@@ -332,16 +333,18 @@ ch4:
     automask: true
     upsample: true
   train:
-    batch_size: 8
-    lr: 0.0001
+    batch_size: 4
+    lr: 0.0002
     weight_decay: 0.0
-    max_steps: 800
+    max_steps: 1000
     checkpoint_every: 100
     log_every: 25
     num_workers: 0
     device: cpu
     deterministic: true
-  precision: bf16
+  precision: fp32
+  threads: 2
+  stereo: false
   lr_decay_at: 0.75
   augment: true
   automask_warmup: 100
@@ -349,24 +352,24 @@ ch4:
     masks: gt
     max_instances: 8
     min_instance_pixels: 16
-    ema_decay: 0.98
-    automask_warmup: 100
-    instance_warmup: 200
+    ema_decay: 0.95
+    automask_warmup: 50
+    instance_warmup: 75
     lr_decay_at: 0.75
     train:
       batch_size: 4
       lr: 0.0002
       weight_decay: 0.0
-      max_steps: 600
-      checkpoint_every: 100
-      log_every: 25
+      max_steps: 150
+      checkpoint_every: 50
+      log_every: 10
       num_workers: 0
       device: cpu
       deterministic: true
     ours:
       fpn:
         backbone: resnet18
-        weights: runs/pretrain/resnet18/model.safetensors
+        weights: runs/ch4/monodepth2/depth_encoder.safetensors
         channels: 64
         repeats: 1
       ego_width: 64
@@ -382,16 +385,16 @@ ch4:
       repeats: 2
     insta_dm:
       encoder: resnet18
-      encoder_weights: runs/pretrain/resnet18/model.safetensors
+      encoder_weights: runs/ch4/monodepth2/depth_encoder.safetensors
       pose_encoder: resnet18
-      pose_weights: runs/pretrain/resnet18/model.safetensors
+      pose_weights: runs/ch4/monodepth2/pose_encoder.safetensors
       object_encoder: resnet18
-      object_weights: runs/pretrain/resnet18/model.safetensors
+      object_weights: runs/ch4/monodepth2/pose_encoder.safetensors
     manydepth:
       encoder: resnet18
-      encoder_weights: runs/pretrain/resnet18/model.safetensors
+      encoder_weights: runs/ch4/monodepth2/depth_encoder.safetensors
       pose_encoder: resnet18
-      pose_weights: runs/pretrain/resnet18/model.safetensors
+      pose_weights: runs/ch4/monodepth2/pose_encoder.safetensors
       num_bins: 32
     segmenter:
       height: 96

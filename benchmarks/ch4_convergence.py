@@ -1,23 +1,37 @@
-"""How fast the chapter-4 baseline converges: AbsRel against training steps.
+"""The depth-kit study: which configuration makes the Monodepth2-style model learn the street fastest.
 
-Self-supervision from random weights is slow to start, and the ``cpu`` preset has to train many
-depth models, so its configuration is chosen from this measurement: each configuration below
-trains the Monodepth2-style model (``depthcast.experiments.ch4``) for ``steps`` steps (800 unless said otherwise) and logs
-AbsRel / RMSE / delta<1.25 every 100 steps (dvclive ``val/*``) on 48 frames of the *training*
-drives with their dense synthetic GT (the loss never sees depth; the test split stays unused),
-next to the same frames scored for a median-scaled constant map (each image's GT median).
+Each configuration below trains the chapter-4 baseline (``depthcast.experiments.ch4.train``) and
+logs AbsRel / RMSE / delta<1.25 every 100 steps on 48 frames of the *training* drives with their
+dense synthetic GT (the loss never sees depth, and the choice is made on these curves, not on
+the test split), next to the same frames scored for a median-scaled constant map. Finished runs
+are also scored once on the test split (LiDAR GT, the pipeline's protocol) for the record.
 
-Run all: ``python -m depthcast bench ch4_convergence`` (about 15 min per configuration on one
-thread of this machine; finished runs under ``runs/bench/ch4_convergence/`` are reused, so it
-resumes). ``DEPTHCAST_CONVERGENCE_ONLY=name`` trains one configuration only (to run two
-processes side by side); the JSON always collects every finished run. Wall times depend on the
-load of the machine: compare steps, and time only within one run.
+Levers measured (each arm changes one thing against the row it is compared with):
+
+- the world's photometric signal: ``data = smooth`` re-renders the synthetic KITTI with
+  ``synth.kitti.texture_detail = 0`` (the look before the street detail textures), into
+  ``runs/bench/ch4_convergence/kitti_smooth`` (same seeds: the same streets, other textures);
+- the initial output of the depth heads (``initial_sigmoid``): monocular training keeps the
+  scale it starts at, and the depth floor sits at half the starting median depth when the
+  sigmoid starts at 0.5 (``models.depth_decoder.DepthDecoder``);
+- initialisation: ``crops`` (the encoder ``python -m depthcast pretrain`` trains on the object
+  crops) or ``scratch``;
+- stereo: the other camera as one more source (Monodepth2's MS), its metric baseline fixing the scale;
+- learning rate, batch size (at equal samples). Input resolution (96x320) is not measured yet.
+
+Run all: ``python -m depthcast bench ch4_convergence`` (15-30 min per configuration on one
+thread; finished runs under ``runs/bench/ch4_convergence/`` are reused, so it resumes).
+``DEPTHCAST_CONVERGENCE_ONLY=name`` trains one configuration only (to run two processes side by
+side, each on one thread). Wall times depend on the load of the machine; every run records its
+own seconds per step, and the notebook plots AbsRel against steps and against those minutes.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
+import statistics
 import time
 from pathlib import Path
 
@@ -26,43 +40,57 @@ from depthcast.experiments import ch4
 from depthcast.experiments.pretrain import encoder_weights_path
 
 RUNS = Path("runs/bench/ch4_convergence")
-BASE = dict(height=64, width=192, encoder="resnet18", lr=1e-4, precision="bf16", init="crops", steps=800,
-            lr_decay_at=0.75, automask_warmup=100, seed=0)
-# name -> changes to BASE (the cpu preset's configuration). init "crops": both encoders start from
-# `python -m depthcast pretrain` (classification of the synthetic object crops, no depth).
+SMOOTH_ROOT = RUNS / "kitti_smooth"
+BASE = dict(data="detailed", height=64, width=192, encoder="resnet18", lr=2e-4, batch_size=8, precision="fp32",
+            init="crops", initial_sigmoid=None, stereo=False, steps=600, lr_decay_at=0.75, automask_warmup=100,
+            threads=1, seed=0)
+# name -> changes to BASE. Runs stopped early (STOPPED) keep their curves; they were stopped
+# once they had answered their question, to give the machine to the pipeline.
 CONFIGS = {
-    # the auto-mask from step 0 (the thesis's objective throughout): the pose network settles on a
-    # wrong motion and the depth on a template (experiments/ch4.make_loss_fn)
-    "r18_64x192_bf16_lr1e-4_crops_nowarmup_400": dict(automask_warmup=0, steps=400),
-    # a faster learning rate (5e-4 saturated every depth sigmoid within 30 warm-up steps)
-    "r18_64x192_bf16_lr2e-4_crops": dict(lr=2e-4),
-    # the cpu preset's configuration with another seed (decoder init, batch order, augmentation):
-    # does it reliably pass the constant?
-    "r18_64x192_bf16_lr1e-4_crops_seed1": dict(seed=1),
+    "smooth_world": dict(data="smooth"),
+    "detailed_world": dict(),
+    "detailed_sigmoid0.1": dict(initial_sigmoid=0.1),
+    "detailed_sigmoid0.1_scratch": dict(initial_sigmoid=0.1, init="scratch"),
+    "detailed_sigmoid0.1_stereo": dict(initial_sigmoid=0.1, stereo=True),
+    "detailed_sigmoid0.1_lr5e-4": dict(initial_sigmoid=0.1, lr=5e-4),
+    "detailed_sigmoid0.1_batch4": dict(initial_sigmoid=0.1, batch_size=4, steps=1200),
 }
-# The cpu preset's own training (stage train_ch4_monodepth2) logs the same validation: its curve
-# is collected too, under this name (it is not retrained here): BASE today.
-CPU_PRESET_RUN = ("cpu_preset_monodepth2", Path("runs/ch4/monodepth2"))
+STOPPED = {"detailed_sigmoid0.1_stereo": "stopped after step 400: 0.28 against 0.23 without stereo",
+           "detailed_sigmoid0.1_lr5e-4": "stopped after step 100: 0.60 against 0.45 at lr 2e-4",
+           "detailed_sigmoid0.1_batch4": "stopped after step 600 (2400 samples): 0.24 against 0.25 at batch 8"}
 
 
 def settings(name: str) -> dict:
     return {**BASE, **CONFIGS[name]}
 
 
+def _smooth_world(params) -> Path:
+    """The synthetic KITTI of ``params`` rendered with the smooth look (once; reused)."""
+    from depthcast.data.synth.datasets import render_kitti
+
+    if not (SMOOTH_ROOT / "splits" / "eigen" / "test_files.txt").is_file():
+        cfg = params.synth.kitti.model_copy(update=dict(texture_detail=0.0))
+        render_kitti(cfg, SMOOTH_ROOT, seed=params.synth.seed, workers=params.synth.workers)
+    return SMOOTH_ROOT
+
+
 def configured(name: str):
     c = settings(name)
     params = preset("cpu")
+    root = str(_smooth_world(params)) if c["data"] == "smooth" else params.data.kitti_root
     params = params.model_copy(update=dict(seed=c["seed"], data=params.data.model_copy(
-        update=dict(height=c["height"], width=c["width"]))))
+        update=dict(height=c["height"], width=c["width"], kitti_root=root))))
     ch = params.ch4
     weights = str(encoder_weights_path(c["encoder"])) if c["init"] == "crops" else None
     cfg = ch.model_copy(update=dict(
-        precision=c["precision"], lr_decay_at=c["lr_decay_at"], automask_warmup=c["automask_warmup"],
+        precision=c["precision"], threads=c["threads"], stereo=c["stereo"], lr_decay_at=c["lr_decay_at"],
+        automask_warmup=c["automask_warmup"],
         model=ch.model.model_copy(update=dict(encoder=c["encoder"], pose_encoder=c["encoder"],
-                                              encoder_weights=weights, pose_weights=weights)),
-        train=ch.train.model_copy(update=dict(max_steps=c["steps"], lr=c["lr"], log_every=25,
-                                              checkpoint_every=100))))
-    return params, cfg
+                                              encoder_weights=weights, pose_weights=weights,
+                                              initial_sigmoid=c["initial_sigmoid"])),
+        train=ch.train.model_copy(update=dict(max_steps=c["steps"], lr=c["lr"], batch_size=c["batch_size"],
+                                              log_every=25, checkpoint_every=100))))
+    return params.model_copy(update=dict(ch4=cfg)), cfg
 
 
 def _tsv(path: Path) -> list[tuple[int, float]]:
@@ -72,45 +100,55 @@ def _tsv(path: Path) -> list[tuple[int, float]]:
         return [(int(r["step"]), float(r[path.stem])) for r in csv.DictReader(f, delimiter="\t")]
 
 
-def collect(name: str, run: Path | None = None, config: dict | None = None) -> dict | None:
-    run = run or RUNS / name
-    if not (run / ch4.WEIGHTS_NAME).is_file():
-        return None
+def _test_score(name: str, params, run: Path) -> dict:
+    """The test split, once per finished run (recorded, never used to choose)."""
+    path = run / "test_metrics.json"
+    if not path.is_file():
+        from depthcast.evaluation.depth import evaluate
+
+        res = evaluate(ch4.load_monodepth2(run, params), params, chapter="ch4", name=name,
+                       results=run / "evaluation", progress=False)
+        path.write_text(json.dumps({k: res.get(k) for k in ("all", "static", "dynamic")}, indent=1))
+    return json.loads(path.read_text())
+
+
+def collect(name: str, params, run: Path) -> dict | None:
+    """The run's curves, its seconds per step (median inside the loop, validation excluded) and,
+    once finished, its test score; None if it has not logged anything yet."""
     metrics = run / "dvclive" / "plots" / "metrics"
-    out = {**(config or settings(name)),
-           "loss": _tsv(metrics / "train" / "loss.tsv"),
-           "samples_per_s": _tsv(metrics / "train" / "samples_per_s.tsv")}
+    rates = [v for _, v in _tsv(metrics / "train" / "samples_per_s.tsv")]
+    if not rates:
+        return None
+    c = settings(name)
+    out = {**c, "loss": _tsv(metrics / "train" / "loss.tsv"),
+           "s_per_step": round(c["batch_size"] / statistics.median(rates), 3)}
     for m in ("abs_rel", "rmse", "a1"):
         out[f"val_{m}"] = _tsv(metrics / "val" / f"{m}.tsv")
-    timing = run / "wall_seconds.txt"
-    out["wall_s"] = float(timing.read_text()) if timing.is_file() else None
+    finished = (run / ch4.WEIGHTS_NAME).is_file()
+    out["finished"] = finished
+    out["note"] = STOPPED.get(name, "")
+    out["test"] = _test_score(name, params, run) if finished else None
     return out
-
-
-def cpu_preset_settings() -> dict:
-    p = preset("cpu")
-    c = p.ch4
-    return dict(height=p.data.height, width=p.data.width, encoder=c.model.encoder, lr=c.train.lr,
-                precision=c.precision, init="crops" if c.model.encoder_weights else "scratch",
-                steps=c.train.max_steps, lr_decay_at=c.lr_decay_at, automask_warmup=c.automask_warmup, seed=p.seed)
 
 
 def run(cfg, timeit) -> dict:
     only = os.environ.get("DEPTHCAST_CONVERGENCE_ONLY")
+    results = {}
     for name in CONFIGS:
         if only and name != only:
             continue
         params, c = configured(name)
         run_dir = RUNS / name
-        if not (run_dir / ch4.WEIGHTS_NAME).is_file():
+        if name not in STOPPED and not (run_dir / ch4.WEIGHTS_NAME).is_file():
             start = time.perf_counter()
             ch4.train(params, cfg=c, run_dir=run_dir, validate_every=100)
             (run_dir / "wall_seconds.txt").write_text(f"{time.perf_counter() - start:.1f}\n")
-    # the constant on the same frames (the GT does not depend on the network's input size)
-    reference = ch4.TrainValidation(configured(next(iter(CONFIGS)))[0]).constant_reference()
-    results = {name: collect(name) for name in CONFIGS}
-    name, run = CPU_PRESET_RUN
-    results[name] = collect(name, run, cpu_preset_settings())
-    return {"validation": "48 frames of the training drives, dense synthetic GT, Garg crop, "
-                                          "median scaling",
-            "constant_reference": reference, "configs": {k: v for k, v in results.items() if v is not None}}
+    for name in CONFIGS:
+        params, _ = configured(name)
+        found = collect(name, params, RUNS / name)
+        if found is not None:
+            results[name] = found
+    reference = ch4.TrainValidation(configured("detailed_world")[0]).constant_reference()
+    return {"validation": "48 frames of the training drives, dense synthetic GT, Garg crop, median scaling",
+            "timing": "seconds per step inside the loop, two runs side by side on the two cores, one thread each",
+            "constant_reference": reference, "configs": results}

@@ -16,13 +16,12 @@ waste buys. Both compute the same loss (checked here on the first batch, in eval
 
 from __future__ import annotations
 
-import statistics
+import os
 
 import torch
 import torch.nn.functional as F
 
 from depthcast.config import preset
-from depthcast.depthkit.common import autocast
 from depthcast.experiments import ch4
 from depthcast.geometry import pose_vec_to_matrix
 from depthcast.losses.photometric import edge_aware_smoothness
@@ -97,6 +96,48 @@ def reference_loss(model, batch, options: ObjectiveOptions):
 
 # ---- measurement --------------------------------------------------------------------------------
 
+def _model_and_step(ch, batch, precision: str, channels_last: bool = False):
+    torch.manual_seed(0)
+    model = ch4.build_model(ch)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    loss_fn = ch4.make_loss_fn(ch4.CH4, ObjectiveOptions.from_config(ch.loss), precision)
+
+    def step():
+        loss, _ = loss_fn(model, batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    return model, loss_fn, step
+
+
+def _eval_loss(ch, batch, precision: str, channels_last: bool = False) -> float:
+    """The loss of the untrained model (seed 0) in eval mode: the arms compute the same thing."""
+    model, loss_fn, _ = _model_and_step(ch, batch, precision, channels_last)
+    model.eval()
+    with torch.no_grad():
+        return float(loss_fn(model, batch)[0])
+
+
+def _timed(timeit, step, threads: int, B: int) -> dict:
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        t = timeit(step)
+    finally:
+        torch.set_num_threads(before)
+    return {**t, "threads": threads, "samples_per_s": B / t["median_s"]}
+
+
+# The cpu preset's training step before the depth-kit issue (bf16 autocast; `dvc repro` set no
+# thread count, so torch used one thread per core) against the one chosen now. On a CPU without
+# native bf16 (no AVX-512 BF16 / AMX: this machine's AMD EPYC) oneDNN has no bf16 convolution and
+# torch falls back to its slow reference kernel, ~20x slower than fp32.
+BEFORE = dict(precision="bf16", threads=None, channels_last=False)
+
+
 def run(cfg, timeit) -> dict:
     params = preset("cpu")
     ch = params.ch4
@@ -104,67 +145,70 @@ def run(cfg, timeit) -> dict:
     ch = ch.model_copy(update=dict(model=ch.model.model_copy(update=dict(encoder_weights=None, pose_weights=None))))
     options = ObjectiveOptions.from_config(ch.loss)
     B = ch.train.batch_size
-    results = {"batch_size": B, "encoder": ch.model.encoder, "steps": {}, "inference": {}}
-    sizes = {"cpu_preset": (params.data.height, params.data.width), "thesis_192x640": (192, 640)}
-    for size_name, (H, W) in sizes.items():
-        batch = _batch(B, H, W)
-        steps = {}
-        for precision in ("fp32", "bf16"):
-            torch.manual_seed(0)
-            model = ch4.build_model(ch)
-            opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-            loss_fn = ch4.make_loss_fn(ch4.CH4, options, precision)
+    cores = os.cpu_count() or 1
+    chosen = dict(precision=ch.precision, threads=ch.threads, channels_last=False)
+    before = dict(BEFORE, threads=cores)
+    results = {"batch_size": B, "encoder": ch.model.encoder, "before": before, "chosen": chosen,
+               "steps": {}, "inference": {}}
+    H, W = params.data.height, params.data.width
+    batch = _batch(B, H, W)
+    arms = {
+        "before (bf16)": before,
+        "fp32, 1 thread": dict(precision="fp32", threads=1, channels_last=False),
+        f"fp32, {cores} threads": dict(precision="fp32", threads=cores, channels_last=False),
+        f"fp32, {cores} threads, channels-last": dict(precision="fp32", threads=cores, channels_last=True),
+        "chosen": chosen,
+    }
+    reference = _eval_loss(ch, batch, "fp32")
+    for name, arm in arms.items():
+        _, _, step = _model_and_step(ch, batch, arm["precision"], arm["channels_last"])
+        loss = _eval_loss(ch, batch, arm["precision"], arm["channels_last"])
+        results["steps"][f"{H}x{W}/{name}"] = {
+            **_timed(timeit, step, arm["threads"], B), **arm, "loss": loss,
+            # bf16 rounds activations: equal to 1e-3 relative; fp32 arms to 1e-4 (channels-last picks
+            # other convolution kernels: round-off differs)
+            "same_loss": abs(loss - reference) < (1e-3 if arm["precision"] == "bf16" else 1e-4) * abs(reference)}
+    base = results["steps"][f"{H}x{W}/before (bf16)"]["median_s"]
+    for entry in results["steps"].values():
+        entry["speedup_over_before"] = base / entry["median_s"]
 
-            def step(model=model, opt=opt, loss_fn=loss_fn):
-                loss, _ = loss_fn(model, batch)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
+    # the widely used public organisation of the same computation, fp32, same initial weights
+    torch.manual_seed(0)
+    ref_model = ch4.build_model(ch)
+    ref_opt = torch.optim.Adam(ref_model.parameters(), lr=1e-4)
+    # Same loss, checked in eval mode: in training mode our pose network sees both pairs as one
+    # batch, so its batch-norm statistics (not the computation) differ from one call per pair.
+    # Up to 1e-3 relative: with the near-identity poses of an untrained network, warped and
+    # unwarped errors tie on many pixels and float round-off (~1e-5) flips their auto-mask.
+    ref_model.eval()
+    with torch.no_grad():
+        ref = float(reference_loss(ref_model, batch, options))
+    ref_model.train()
 
-            steps[precision] = step
-        # the reference organisation, fp32, same initial weights
-        torch.manual_seed(0)
-        ref_model = ch4.build_model(ch)
-        ref_opt = torch.optim.Adam(ref_model.parameters(), lr=1e-4)
-        # Same loss, checked in eval mode: in training mode our pose network sees both pairs as one
-        # batch, so its batch-norm statistics (not the computation) differ from one call per pair.
-        # Up to 1e-3 relative: with the near-identity poses of an untrained network, warped and
-        # unwarped errors tie on many pixels and float round-off (~1e-5) flips their auto-mask.
-        ref_model.eval()
-        with torch.no_grad():
-            ours = float(ch4.make_loss_fn(ch4.CH4, options, "fp32")(ref_model, batch)[0])
-            ref = float(reference_loss(ref_model, batch, options))
-        ref_model.train()
+    def ref_step():
+        loss = reference_loss(ref_model, batch, options)
+        ref_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        ref_opt.step()
 
-        def ref_step():
-            loss = reference_loss(ref_model, batch, options)
-            ref_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            ref_opt.step()
+    _, _, ours_step = _model_and_step(ch, batch, "fp32")
+    ours_t, ref_t = _timed(timeit, ours_step, cores, B), _timed(timeit, ref_step, cores, B)
+    results["steps"][f"{H}x{W}/reference_design_fp32"] = {
+        **ref_t, "same_loss": abs(reference - ref) < 1e-3 * max(abs(ref), 1e-8), "loss_ours": reference,
+        "loss_reference": ref, "speedup_ours_over_reference": ref_t["median_s"] / ours_t["median_s"]}
 
-        # ours and the reference in turn (A B A B), so that a change of load hits both alike
-        times = {"fp32": [], "reference_design_fp32": []}
-        for _ in range(2):
-            times["fp32"].append(timeit(steps["fp32"]))
-            times["reference_design_fp32"].append(timeit(ref_step))
-        bf16 = timeit(steps["bf16"])
-        for name, runs in times.items():
-            median = statistics.median(t["median_s"] for t in runs)
-            results["steps"][f"{size_name}/{name}"] = {"median_s": median, "samples_per_s": B / median,
-                                                       "rounds": [t["median_s"] for t in runs]}
-        results["steps"][f"{size_name}/bf16"] = {**bf16, "samples_per_s": B / bf16["median_s"]}
-        entry = results["steps"][f"{size_name}/reference_design_fp32"]
-        entry.update(same_loss=abs(ours - ref) < 1e-3 * max(abs(ref), 1e-8), loss_ours=ours, loss_reference=ref,
-                     speedup_ours_over_reference=entry["median_s"] / results["steps"][f"{size_name}/fp32"]["median_s"])
+    # the thesis's input size, fp32 (bf16 is the slow kernel here, see BEFORE)
+    _, _, big_step = _model_and_step(ch, _batch(B, 192, 640), "fp32")
+    results["steps"]["thesis_192x640/fp32"] = _timed(timeit, big_step, cores, B)
     # depth-network inference at the thesis's size, batch 1
     torch.manual_seed(0)
     model = ch4.build_model(ch).eval()
     image = _batch(1, 192, 640)["image"][:, 1]
-    for precision in ("fp32", "bf16"):
-        def infer():
-            with torch.no_grad(), autocast(precision, image.device):
-                model.to_depth(model.depth_outputs(image)[0].float())
 
-        t = timeit(infer)
-        results["inference"][f"192x640/{precision}"] = {**t, "fps": 1.0 / t["median_s"]}
+    def infer():
+        with torch.no_grad():
+            model.to_depth(model.depth_outputs(image)[0].float())
+
+    t = _timed(timeit, infer, cores, 1)
+    results["inference"]["192x640/fp32"] = {**t, "fps": 1.0 / t["median_s"]}
     return results

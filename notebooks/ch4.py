@@ -640,10 +640,12 @@ else:
     show(fig, "fig:ch4_baseline_curves")
 
 # %% [markdown]
-# ## Choosing the `cpu` preset: convergence from scratch
+# ## Choosing the `cpu` preset: what makes the depth model learn the street
 # `results/bench/ch4_convergence.json` (`benchmarks/ch4_convergence.py`): AbsRel against training
-# steps for a few configurations, on the same 48 training-drive frames, beside the median-scaled
-# constant (each image's GT median) that a network must beat.
+# steps and against minutes for each configuration of the study, on the same 48 training-drive
+# frames (dense synthetic GT; the choice is made here, never on the test split), beside the
+# median-scaled constant (each image's GT median) that a network must beat. Minutes are those of
+# the run itself, two runs sharing the two cores (one thread each): compare within this study only.
 
 # %%
 conv_path = RESULTS / "bench" / "ch4_convergence.json"
@@ -651,24 +653,34 @@ if not conv_path.is_file():
     display(Markdown("_No convergence study yet (`python -m depthcast bench ch4_convergence`)._"))
 else:
     conv = json.loads(conv_path.read_text())["results"]
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
     rows = []
     for name, run in conv["configs"].items():
         steps, values = zip(*run["val_abs_rel"]) if run["val_abs_rel"] else ((), ())
-        ax.plot(steps, values, marker="o", ms=3, label=name)
-        rate = np.median([v for _, v in run["samples_per_s"]]) if run["samples_per_s"] else np.nan
+        per_step = run.get("s_per_step", np.nan)
+        axes[0].plot(steps, values, marker="o", ms=3, label=name)
+        axes[1].plot(np.asarray(steps) * per_step / 60, values, marker="o", ms=3, label=name)
         first = next((s for s, v in run["val_abs_rel"] if v < conv["constant_reference"]["abs_rel"]), None)
-        rows.append({"configuration": name, "input": f"{run['width']}x{run['height']}", "lr": run["lr"],
-                     "precision": run["precision"], "init": run["init"],
-                     "warm-up steps without auto-mask": run.get("automask_warmup", 0), "AbsRel @ last step": values[-1] if values else np.nan,
+        test = run.get("test", {}).get("all") or {}
+        rows.append({"configuration": name, "world": run["data"], "input": f"{run['width']}x{run['height']}",
+                     "init": run["init"], "initial sigmoid": run["initial_sigmoid"] or "default (~0.5)",
+                     "lr": run["lr"], "batch": run["batch_size"], "steps": run["steps"],
+                     "stereo": run["stereo"], "last step": steps[-1] if steps else np.nan,
+                     "AbsRel @ last step (train drives)": values[-1] if values else np.nan,
                      "best AbsRel": min(values) if values else np.nan,
-                     "first step below the constant": first, "samples/s (during the run)": rate})
-    ax.axhline(conv["constant_reference"]["abs_rel"], color="0.3", ls="--", label="median-scaled constant")
-    ax.set_xlabel("training step"), ax.set_ylabel("AbsRel (training drives)")
-    ax.legend(fontsize=7)
+                     "first step below the constant": first, "s/step": per_step,
+                     "minutes to the last step": (steps[-1] * per_step / 60) if steps else np.nan,
+                     "test AbsRel (recorded, not used to choose)": test.get("abs_rel", np.nan),
+                     "note": run.get("note", "")})
+    for ax in axes:
+        ax.axhline(conv["constant_reference"]["abs_rel"], color="0.3", ls="--", label="median-scaled constant")
+        ax.set_ylim(0, 0.8)
+    axes[0].set_xlabel("training step"), axes[1].set_xlabel("minutes (one thread, two runs side by side)")
+    axes[0].set_ylabel("AbsRel (training drives)")
+    axes[1].legend(fontsize=7)
     show(fig, "fig:ch4_convergence")
     table(pd.DataFrame(rows), "tab:ch4_convergence",
-          "Convergence probes (samples/s are from runs sharing the machine: compare within a row only).")
+          "The depth-kit study: one lever per row against the row it is compared with (benchmarks/ch4_convergence.py).")
 
 # %% [markdown]
 # ## Speed: one training step and depth inference
@@ -681,12 +693,15 @@ bench_path = RESULTS / "bench" / "ch4_train_step.json"
 if bench_path.is_file():
     bench = json.loads(bench_path.read_text())
     r = bench["results"]
-    rows = [{"what": f"train step {k}", "samples/s or fps": v["samples_per_s"],
-             "median s": v["median_s"], "speed-up over reference design": v.get("speedup_ours_over_reference")}
+    rows = [{"what": f"train step {k}", "precision": v.get("precision"), "threads": v.get("threads"),
+             "channels-last": v.get("channels_last"), "samples/s or fps": v["samples_per_s"],
+             "median s": v["median_s"], "speed-up over the cpu preset before": v.get("speedup_over_before"),
+             "same loss": v.get("same_loss"), "speed-up over reference design": v.get("speedup_ours_over_reference")}
             for k, v in r["steps"].items()]
     rows += [{"what": f"depth inference {k}", "samples/s or fps": v["fps"], "median s": v["median_s"]}
              for k, v in r["inference"].items()]
     table(pd.DataFrame(rows), "tab:ch4_speed",
-          f"batch {r['batch_size']}, {bench['machine']['cpu']}, {bench['machine']['torch_threads']} threads.")
+          f"batch {r['batch_size']}, {bench['machine']['cpu']} ({bench['machine']['cpu_count']} cores). "
+          "'before': the cpu preset's bf16 step as `dvc repro` ran it; 'chosen': the preset now.")
 else:
     display(Markdown("_No speed benchmark yet (`python -m depthcast bench ch4_train_step`)._"))

@@ -194,6 +194,8 @@ class DepthNetConfig(Section):
     pose_weights: str | None
     min_depth: PositiveFloat           # D = 1 / (a sigma + b) spans [min_depth, max_depth]
     max_depth: PositiveFloat
+    # the untrained heads' output (models.depth_decoder.DepthDecoder); null: PyTorch's init (~0.5)
+    initial_sigmoid: Annotated[float, Field(gt=0, lt=1)] | None
 
     _range = model_validator(mode="after")(lambda self: _depth_range_ordered(self))
 
@@ -224,6 +226,8 @@ class Ch4Config(Section):
     loss: ObjectiveConfig
     train: TrainConfig
     precision: Literal["fp32", "bf16"]   # bf16 autocast for the networks; losses and geometry in fp32
+    threads: PositiveInt                 # torch CPU threads of the chapter's trainings (floats depend on it)
+    stereo: bool                         # the baseline also warps the other camera's frame (Monodepth2 MS)
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1
     augment: bool                        # flip + colour jitter (thesis p = 0.5 / p = 1)
     automask_warmup: NonNegativeInt      # first steps without the auto-mask (0 = the thesis's objective throughout)
@@ -509,11 +513,15 @@ _OBJECTIVE = dict(ssim_alpha=0.15, smoothness=1e-3, scales=4, min_reprojection=T
 
 # the encoder `python -m depthcast pretrain` leaves (stage pretrain_encoder): the ImageNet stand-in
 CROPS_WEIGHTS = "runs/pretrain/resnet18/model.safetensors"
+# the trained chapter-4 baseline's encoders (experiments/ch4.export_encoders): the shared starting
+# point of every instance-study model in the cpu and smoke presets (the tables say so)
+TRUNK_DEPTH_WEIGHTS = "runs/ch4/monodepth2/depth_encoder.safetensors"
+TRUNK_POSE_WEIGHTS = "runs/ch4/monodepth2/pose_encoder.safetensors"
 
 
 def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256), weights: str | None = None) -> dict:
     return dict(encoder=encoder, encoder_weights=weights, decoder_channels=list(decoder), pose_encoder=encoder,
-                pose_weights=weights, min_depth=0.1, max_depth=100.0)
+                pose_weights=weights, min_depth=0.1, max_depth=100.0, initial_sigmoid=None)
 
 
 def _pretrain(name: str) -> dict:
@@ -529,33 +537,36 @@ def _ch4(name: str) -> dict:
     if name == "smoke":
         train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
                      num_workers=0, device="cpu", deterministic=True)
-        return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
-                    lr_decay_at=0.75, augment=True, automask_warmup=1,
+        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32",
+                    threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
                     instance=_ch4_instance(name))
     if name == "cpu":
-        # from benchmarks/ch4_convergence.py (results/bench/ch4_convergence.json): with 100 warm-up
-        # steps the baseline passes the median-scaled constant by step 200 (AbsRel 0.25 vs 0.47 on
-        # the training drives at 800 steps); without them it never does. lr 5e-4 saturated every
-        # depth sigmoid within 30 warm-up steps; 2e-4 did as well as 1e-4 (0.23 at 800 steps)
-        train = dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=800, checkpoint_every=100, log_every=25,
+        # the depth-kit study (benchmarks/ch4_convergence.py, results/bench/ch4_convergence.json,
+        # AbsRel on training drives): the detailed world (0.22 vs 0.26 smooth at 600 steps of batch
+        # 8), batch 4 (0.24 after 2400 samples vs 0.25-0.27 at batch 8, and cheaper steps), lr
+        # 2e-4 (5e-4 was at 0.60 after 100 steps), fp32 on two threads (bf16 has no fast kernel on
+        # CPUs without AVX-512 BF16: benchmarks/ch4_train_step.py). From scratch: the crops
+        # encoder was 0.02 better at 600 steps, but its weights come from another stage whose
+        # floats differ between CPU models, which would tie chapter 4 to chapter 3's data.
+        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=1000, checkpoint_every=100, log_every=25,
                      num_workers=0, device="cpu", deterministic=True)
         # automask_warmup: with the mask from step 0 the pose network never finds the forward motion
-        # (experiments/ch4.make_loss_fn); 100 unmasked steps are twice what it needed in a probe
-        return dict(model=_depth_net(weights=CROPS_WEIGHTS), loss=_OBJECTIVE, train=train, precision="bf16",
-                    lr_decay_at=0.75, augment=True, automask_warmup=100,
+        # (depthkit/common.Objective); 100 unmasked steps are twice what it needed in a probe
+        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32",
+                    threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
                     instance=_ch4_instance(name))
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
-    return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", lr_decay_at=15 / 40,
-                augment=True, automask_warmup=0, instance=_ch4_instance(name))
+    return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", threads=8, stereo=False,
+                lr_decay_at=15 / 40, augment=True, automask_warmup=0, instance=_ch4_instance(name))
 
 
 def _ch4_instance(name: str) -> dict:
     """Chapter 4's instance-aware study (``ch4.instance``); see experiments/ch4_instance.py."""
-    crops = CROPS_WEIGHTS if name != "paper" else None
-    nets = dict(encoder="resnet18", encoder_weights=crops, pose_encoder="resnet18", pose_weights=crops)
+    depth_w, pose_w = (TRUNK_DEPTH_WEIGHTS, TRUNK_POSE_WEIGHTS) if name != "paper" else (None, None)
+    nets = dict(encoder="resnet18", encoder_weights=depth_w, pose_encoder="resnet18", pose_weights=pose_w)
     if name == "paper":
         # thesis ch4: EfficientNet-b5 + BiFPN (256), 512-d instance tokens, EMA 0.995; the baseline's 40
         # epochs of batch 2, here over the left-camera snippets (the masks are the segmenter's)
@@ -572,10 +583,11 @@ def _ch4_instance(name: str) -> dict:
                     lr_decay_at=15 / 40, train=train, ours=ours, resnet_fpn=resnet_fpn, larger_fpn=larger_fpn,
                     insta_dm=dict(encoder="resnet18", pose_encoder="resnet18", object_encoder="resnet18"),
                     manydepth=dict(num_bins=96), segmenter=segmenter)
-    # cpu / smoke: the crops-pretrained ResNet-18 is the base backbone (the only pre-trained
-    # encoder here), so A1 differs from A2-A4 only in reading the ego pose from the last stage;
-    # "a larger backbone" (A7 = ours) is the same ResNet-18 under a twice-wider, twice-deeper BiFPN
-    ours = dict(fpn=dict(backbone="resnet18", weights=crops, channels=64, repeats=1), ego_width=64,
+    # cpu / smoke: every backbone starts from the trained baseline's ResNet-18 encoders (depth
+    # encoder for the depth / pyramid backbones, pose encoder for the pose networks), so A1 differs
+    # from A2-A4 only in reading the ego pose from the last stage; "a larger backbone" (A7 = ours)
+    # is the same ResNet-18 under a twice-wider, twice-deeper BiFPN
+    ours = dict(fpn=dict(backbone="resnet18", weights=depth_w, channels=64, repeats=1), ego_width=64,
                 instance=dict(d_model=128, heads=4, ffn=256, encoder_layers=2, decoder_layers=2))
     if name == "smoke":
         train = dict(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1,
@@ -585,20 +597,22 @@ def _ch4_instance(name: str) -> dict:
         segmenter = dict(height=64, width=192, train=seg_train, max_train_images=8, max_eval_images=4)
         warmup, instance_warmup, ema = 1, 1, 0.5
     else:
-        # 600 steps of batch 4 at lr 2e-4 (benchmarks/ch4_convergence.py's lr-2e-4 run had passed
-        # the median-scaled constant by step 200 with batch 8), about 7-16 minutes per model on one
-        # thread; EMA 0.98 averages the last ~50 steps, as the thesis's 0.995 does a small share of
-        # its 400k. instance_warmup: the instance poses enter at step 200 (experiments/ch4_instance)
-        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=600, checkpoint_every=100, log_every=25,
+        # Every model starts from the trained baseline's encoders (TRUNK_*) and trains 150 steps of
+        # batch 4 at lr 2e-4 (about 1.5 minutes per model on two threads,
+        # results/bench/stage_times_ch4.json; a pilot of A5 / A6 from a baseline's encoders reached
+        # validation AbsRel 0.39 at 100 steps). The ego-pose heads of ours / A1-A7 are new: 50
+        # steps without the auto-mask let them find the forward motion; the instance poses enter at
+        # step 75 (experiments/ch4_instance); EMA 0.95 averages the last ~20 steps
+        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=150, checkpoint_every=50, log_every=10,
                      num_workers=0, device="cpu", deterministic=True)
         seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=320, checkpoint_every=80, log_every=20,
                          num_workers=0, device="cpu", deterministic=True)
         segmenter = dict(height=96, width=320, train=seg_train)
-        warmup, instance_warmup, ema = 100, 200, 0.98
+        warmup, instance_warmup, ema = 50, 75, 0.95
     return dict(masks="gt", max_instances=8, min_instance_pixels=16, ema_decay=ema, automask_warmup=warmup,
                 instance_warmup=instance_warmup,
                 lr_decay_at=0.75, train=train, ours=ours, resnet_fpn={}, larger_fpn=dict(channels=128, repeats=2),
-                insta_dm=dict(nets, object_encoder="resnet18", object_weights=crops),
+                insta_dm=dict(nets, object_encoder="resnet18", object_weights=pose_w),
                 manydepth=dict(nets, num_bins=32), segmenter=segmenter)
 
 

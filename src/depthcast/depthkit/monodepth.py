@@ -25,7 +25,7 @@ class MonocularDepthPose(nn.Module):
         super().__init__()
         self.encoder = Encoder(cfg.encoder, weights=cfg.encoder_weights)
         self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels, scales=scales,
-                                    reductions=self.encoder.reductions)
+                                    reductions=self.encoder.reductions, initial_sigmoid=cfg.initial_sigmoid)
         self.pose = PoseNet(cfg.pose_encoder, weights=cfg.pose_weights)
         self.min_depth, self.max_depth = cfg.min_depth, cfg.max_depth
 
@@ -45,7 +45,10 @@ class MonocularDepthPose(nn.Module):
 class MonocularLoss(FamilyLoss):
     """One target, its sources: min-reprojection + auto-mask + smoothness over the scales.
 
-    The networks see the colour-jittered frames (``image_aug``), the loss the originals.
+    The networks see the colour-jittered frames (``image_aug``), the loss the originals. With a
+    stereo snippet (``stereo_image`` / ``stereo_T`` in the batch) the other camera's frame at t is
+    a source too, warped with the rig's known extrinsics (Monodepth2's mono + stereo training):
+    its metric baseline fixes the scale.
     """
 
     def loss(self, model: nn.Module, batch: Batch):
@@ -62,5 +65,9 @@ class MonocularLoss(FamilyLoss):
         T = torch.stack([pair_to_source_target(axis_angle[i * B:(i + 1) * B].float(),
                                                translation[i * B:(i + 1) * B].float(), o < target_offset)
                          for i, o in enumerate(sources)], dim=1)
-        return self_supervised_loss(images[:, t], images[:, s_pos], disps, T, batch["K"], unwrap(model).to_depth,
+        source_images = images[:, s_pos]
+        if "stereo_image" in batch:  # Monodepth2's MS: the other camera is one more source, its pose known
+            source_images = torch.cat([source_images, batch["stereo_image"]], dim=1)
+            T = torch.cat([T, batch["stereo_T"].to(T)], dim=1)
+        return self_supervised_loss(images[:, t], source_images, disps, T, batch["K"], unwrap(model).to_depth,
                                     self.options())

@@ -9,6 +9,8 @@ curve of :class:`~depthcast.depthkit.validation.TrainValidation`, and the generi
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -44,9 +46,13 @@ def make_loss_fn(spec: SnippetSpec, options: ObjectiveOptions, precision: str, a
 
 
 def training_set(params: Params, cfg: Ch4Config, spec: SnippetSpec = CH4) -> SnippetDataset:
+    """The Eigen-Zhou snippets of both cameras; with ``cfg.stereo`` each also carries the other camera."""
     frames = KittiFrames(params.data.root("kitti"), params.data.height, params.data.width)
+    if cfg.stereo:
+        spec = dataclasses.replace(spec, stereo=True)
     index = split_index(frames, TRAIN_SPLIT, spec)
-    return SnippetDataset(index, spec, frames, augment=SnippetAugment() if cfg.augment else None, seed=params.seed)
+    return SnippetDataset(index, spec, frames, augment=SnippetAugment() if cfg.augment else None, seed=params.seed,
+                          load_stereo=frames.stereo if cfg.stereo else None)
 
 
 def build_model(cfg: Ch4Config) -> MonocularDepthPose:
@@ -59,6 +65,7 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
     if cfg is None and name not in MODELS:
         raise ValueError(f"unknown chapter-4 model {name!r}; choose one of {', '.join(MODELS)}")
     cfg = cfg or params.ch4
+    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)  # the initial weights
     model = build_model(cfg)
     dataset = training_set(params, cfg)
@@ -75,11 +82,30 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
                                         cfg.automask_warmup))
     metrics = fit(model, loss, dataset, cfg.train, run_dir, seed=params.seed, scheduler_factory=scheduler,
                   validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step)
+    if int(os.environ.get("RANK", "0")) == 0:  # only rank 0 writes (as in fit)
+        export_encoders(model, run_dir)
     # wall time of this invocation (a resumed run counts only what it trained), for the closing notes
     atomic_write_json(run_dir / "train_time.json", {
         "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],
         "torch_threads": torch.get_num_threads()})
     return metrics
+
+
+#: the trained baseline's encoders, in the layout ``models.encoders.Encoder`` reads (``weights=``):
+#: the starting point of the instance-study models (``ch4.instance`` weights keys in the cpu preset)
+DEPTH_ENCODER_NAME = "depth_encoder.safetensors"
+POSE_ENCODER_NAME = "pose_encoder.safetensors"
+
+
+def export_encoders(model: MonocularDepthPose, run_dir: Path) -> None:
+    """Write the depth and pose encoders of ``model`` as stand-alone encoder weights files."""
+    from safetensors.torch import save
+
+    from depthcast.io import atomic_write
+
+    for name, net in ((DEPTH_ENCODER_NAME, model.encoder.net), (POSE_ENCODER_NAME, model.pose.encoder.net)):
+        state = {k: v.detach().contiguous() for k, v in net.state_dict().items()}
+        atomic_write(Path(run_dir) / name, lambda f, state=state: f.write(save(state)))
 
 
 def load_monodepth2(run_dir: Path, params: Params) -> DepthModel:

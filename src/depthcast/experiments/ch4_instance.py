@@ -153,6 +153,7 @@ def train(params: Params, name: str, run_dir: Path | None = None, validate_every
     cfg = params.ch4
     if name not in MODELS:
         raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of {', '.join(MODELS)}")
+    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)
     model = build_model(cfg, name)
     loss = make_loss(model, cfg)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -44,10 +45,18 @@ class DepthDecoder(nn.Module):
 
     ``forward(features)`` returns a list of ``(B, 1, H / 2^s, W / 2^s)`` sigmoid maps, full
     resolution (s = 0) first.
+
+    ``initial_sigmoid`` sets every head's bias so that the untrained network outputs about that
+    value (None: PyTorch's default initialisation, outputs about 0.5). It was meant to move the
+    depth floor (D = 1 / (a sigma + b) >= min_depth) away from the scene: a monocular model's
+    scale is free, and ours settles at ~1/70 of metres, which puts min_depth 0.1 at ~7 m.
+    Measured (benchmarks/ch4_convergence.py): the scale follows the pose network's small initial
+    translations, not the heads' start (0.1 gave ~70, the default ~74) and AbsRel did not change;
+    the option stays for that study's rows.
     """
 
     def __init__(self, encoder_channels: Sequence[int], channels: Sequence[int] = (16, 32, 64, 128, 256),
-                 scales: int = 4, reductions: Sequence[int] | None = None):
+                 scales: int = 4, reductions: Sequence[int] | None = None, initial_sigmoid: float | None = None):
         super().__init__()
         if reductions is None:
             reductions = tuple(2 ** (i + 1) for i in range(len(encoder_channels)))
@@ -74,6 +83,11 @@ class DepthDecoder(nn.Module):
             self.up_out.append(_Conv3x3(channels[i] + skip, channels[i]))
             c_prev = channels[i]
         self.heads = nn.ModuleList(_Conv3x3(channels[s], 1, activation=False) for s in range(scales))
+        if initial_sigmoid is not None:
+            if not 0 < initial_sigmoid < 1:
+                raise ValueError(f"initial_sigmoid must be in (0, 1), got {initial_sigmoid}")
+            for head in self.heads:
+                nn.init.constant_(head.conv.bias, math.log(initial_sigmoid / (1 - initial_sigmoid)))
 
     def forward(self, features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
         n = len(self.up_in)
