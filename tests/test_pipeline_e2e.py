@@ -36,13 +36,17 @@ def _digest(path: Path) -> str:
 
 @pytest.fixture(scope="module")
 def smoke_repo(tmp_path_factory):
-    """A copy of the project's files (tracked or not ignored), without any result, on the smoke preset."""
+    """A copy of the project's files (tracked or not ignored), without any result, on the smoke preset.
+
+    The committed benchmark JSONs (results/bench/) are kept: they are inputs the notebooks render,
+    measured outside the pipeline."""
     repo = tmp_path_factory.mktemp("repo")
     files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
                            cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
     for rel in filter(None, files):
         src = ROOT / rel
-        if src.is_file() and not rel.startswith("results/") and rel != "dvc.lock":
+        is_result = rel.startswith("results/") and not rel.startswith("results/bench/")
+        if src.is_file() and not is_result and rel != "dvc.lock":
             (repo / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, repo / rel)
     env = dict(os.environ, PYTHONPATH=str(repo / "src"),
