@@ -661,7 +661,7 @@ else:
         axes[0].plot(steps, values, marker="o", ms=3, label=name)
         axes[1].plot(np.asarray(steps) * per_step / 60, values, marker="o", ms=3, label=name)
         first = next((s for s, v in run["val_abs_rel"] if v < conv["constant_reference"]["abs_rel"]), None)
-        test = run.get("test", {}).get("all") or {}
+        test = (run.get("test") or {}).get("all") or {}
         rows.append({"configuration": name, "world": run["data"], "input": f"{run['width']}x{run['height']}",
                      "init": run["init"], "initial sigmoid": run["initial_sigmoid"] or "default (~0.5)",
                      "lr": run["lr"], "batch": run["batch_size"], "steps": run["steps"],
