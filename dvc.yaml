@@ -200,6 +200,18 @@ stages:
       - results/ch4/per_image/A4.csv
       - results/ch4/per_image/A5.csv
       - results/ch4/per_image/A6.csv
+      # chapter 5 (C5.1-C5.5)
+      - results/ch5/per_image/ours_500ms.csv
+      - results/ch5/per_image/ours_1s.csv
+      - results/ch5/per_image/forecast_monodepth2_500ms.csv
+      - results/ch5/per_image/copy_last_500ms.csv
+      - results/ch5/per_image/train_mean_500ms.csv
+      - results/ch5/per_image/ablation_a.csv
+      - results/ch5/per_image/ablation_b.csv
+      - results/ch5/per_image/ablation_c.csv
+      - results/ch5/per_image/ablation_d.csv
+      - results/ch5/per_image/pose_ours_ate.csv
+      - results/ch5/per_image/pose_monodepth2_ate.csv
     outs:
       - results/claims.json:
           cache: false
@@ -661,6 +673,394 @@ stages:
       - results/ch4/tables:
           cache: false
       - results/ch4/figures:
+          cache: false
+
+  # Chapter 5: forecasting of depth and ego-motion (depthcast.experiments.ch5). Every entry of
+  # ch5.variants (ours = the TAM forecaster, ForecastMonodepth2, ablations a-d; each with its
+  # horizon) is trained on the Eigen-Zhou snippets (context t-3..t, target t+n) from the
+  # chapter-4 baseline's encoders, then scored against the GT of t+n. Adding a row to
+  # tab:depth-accuracy or tab:ablation is adding an entry to ch5.variants.
+  train_ch5:
+    foreach: ${ch5.variants}
+    do:
+      cmd: python -m depthcast train ch5 ${key}
+      deps:
+        - src/depthcast/experiments/ch5.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/forecast.py
+        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/odometry_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/geometry
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/training
+        - data/synth/kitti
+        # the baseline's trained encoders: every forecaster's starting point (cpu / smoke presets)
+        - runs/ch4/monodepth2/depth_encoder.safetensors
+        - runs/ch4/monodepth2/pose_encoder.safetensors
+      params:
+        - seed
+        - data.kitti_root
+        - data.height
+        - data.width
+        - ch5.context
+        - ch5.model
+        - ch5.loss
+        - ch5.train
+        - ch5.precision
+        - ch5.threads
+        - ch5.lr_decay_at
+        - ch5.augment
+        - ch5.automask_warmup
+        - ch5.variants.${key}
+      outs:
+        - runs/ch5/${key}
+
+  evaluate_ch5:
+    foreach: ${ch5.variants}
+    do:
+      cmd: >-
+        python -m depthcast evaluate --chapter ch5 --model ${key} --family ch5_forecaster
+        --run-dir runs/ch5/${key}
+      deps:
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - data/synth/kitti
+        - src/depthcast/experiments/ch5.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/forecast.py
+        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/geometry
+        - runs/ch5/${key}
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+        - ch5.context
+        - ch5.model
+        - ch5.variants.${key}
+      metrics:
+        - results/ch5/metrics/${key}.json:
+            cache: false
+      outs:
+        - results/ch5/per_image/${key}.csv:
+            cache: false
+        - results/ch5/samples/${key}.npz:
+            cache: false
+
+  # The reference rows of tab:depth-accuracy at each horizon (frames at 10 Hz), on the same test
+  # frames and GT of t+n: the LiDAR scan of t copied, the train-set mean, and the depth of t from
+  # the chapter-4 baseline reused as the forecast (what a forecaster must beat to forecast at all).
+  reference_copy_last_scan:
+    cmd: python -m depthcast reference copy_last_scan
+    deps:
+      - src/depthcast/evaluation/references.py
+    params:
+      - data.kitti_root
+      - eval.gt
+      - eval.min_depth
+      - eval.max_depth
+      - eval.crop
+    outs:
+      - runs/references/copy_last_scan.json
+
+  evaluate_ch5_copy_last:
+    foreach:
+      500ms: 5
+      1s: 10
+    do:
+      cmd: >-
+        python -m depthcast evaluate --chapter ch5 --model copy_last_${key} --family copy_last_scan
+        --run-dir runs/references --target-offset ${item}
+      deps:
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - data/synth/kitti
+        - src/depthcast/evaluation/references.py
+        - runs/references/copy_last_scan.json
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+      metrics:
+        - results/ch5/metrics/copy_last_${key}.json:
+            cache: false
+      outs:
+        - results/ch5/per_image/copy_last_${key}.csv:
+            cache: false
+        - results/ch5/samples/copy_last_${key}.npz:
+            cache: false
+
+  evaluate_ch5_train_mean:
+    foreach:
+      500ms: 5
+      1s: 10
+    do:
+      cmd: >-
+        python -m depthcast evaluate --chapter ch5 --model train_mean_${key} --family train_mean
+        --run-dir runs/references --target-offset ${item}
+      deps:
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - data/synth/kitti
+        - src/depthcast/evaluation/references.py
+        - runs/references/train_mean.json
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+      metrics:
+        - results/ch5/metrics/train_mean_${key}.json:
+            cache: false
+      outs:
+        - results/ch5/per_image/train_mean_${key}.csv:
+            cache: false
+        - results/ch5/samples/train_mean_${key}.npz:
+            cache: false
+
+  evaluate_ch5_depth_t:
+    foreach:
+      500ms: 5
+      1s: 10
+    do:
+      cmd: >-
+        python -m depthcast evaluate --chapter ch5 --model depth_t_${key} --family monodepth2
+        --run-dir runs/ch4/monodepth2 --target-offset ${item}
+      deps:
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - data/synth/kitti
+        - src/depthcast/experiments/ch4.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/depthkit/validation.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/geometry
+        - runs/ch4/monodepth2
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+        - ch4.model
+      metrics:
+        - results/ch5/metrics/depth_t_${key}.json:
+            cache: false
+      outs:
+        - results/ch5/per_image/depth_t_${key}.csv:
+            cache: false
+        - results/ch5/samples/depth_t_${key}.npz:
+            cache: false
+
+  # tab:pose: the forecaster and a non-forecasting Monodepth2-style pose network, both from
+  # scratch on odometry 00-08, scored by the ATE on 09/10 (depthcast.evaluation.odometry).
+  train_ch5_pose:
+    foreach: [ours, monodepth2]
+    do:
+      cmd: python -m depthcast ch5-pose train ${item}
+      deps:
+        - src/depthcast/experiments/ch5.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/forecast.py
+        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/data/odometry_frames.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/geometry
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/training
+        - data/synth/kitti_odometry
+      params:
+        - seed
+        - data.kitti_odometry_root
+        - data.height
+        - data.width
+        - ch4.model
+        - ch5.context
+        - ch5.model
+        - ch5.loss
+        - ch5.precision
+        - ch5.threads
+        - ch5.lr_decay_at
+        - ch5.augment
+        - ch5.automask_warmup
+        - ch5.pose
+      outs:
+        - runs/ch5/pose_${item}
+
+  evaluate_ch5_pose:
+    foreach: [ours, monodepth2]
+    do:
+      cmd: python -m depthcast ch5-pose evaluate ${item}
+      deps:
+        - src/depthcast/evaluation/odometry.py
+        - src/depthcast/metrics/pose.py
+        - src/depthcast/experiments/ch5.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/forecast.py
+        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/data/odometry_frames.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/geometry
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - data/synth/kitti_odometry
+        - runs/ch5/pose_${item}
+      params:
+        - data.kitti_odometry_root
+        - data.height
+        - data.width
+        - ch4.model
+        - ch5.context
+        - ch5.model
+        - ch5.loss
+        - ch5.pose
+      metrics:
+        - results/ch5/pose/${item}.json:
+            cache: false
+      outs:
+        - results/ch5/per_image/pose_${item}_ate.csv:
+            cache: false
+
+  evaluate_ch5_pose_mean_odometry:
+    cmd: python -m depthcast ch5-pose evaluate mean_odometry
+    deps:
+      - src/depthcast/evaluation/odometry.py
+      - src/depthcast/metrics/pose.py
+      - src/depthcast/data/odometry_frames.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - data/synth/kitti_odometry
+    params:
+      - data.kitti_odometry_root
+      - ch5.context
+      - ch5.pose
+    metrics:
+      - results/ch5/pose/mean_odometry.json:
+          cache: false
+    outs:
+      - results/ch5/per_image/pose_mean_odometry_ate.csv:
+          cache: false
+
+  notebook_ch5:
+    cmd: python -m depthcast notebook ch5
+    deps:
+      - notebooks/ch5.py
+      - data/reference/ch5
+      - results/ch5/metrics/ours_500ms.json
+      - results/ch5/metrics/ours_1s.json
+      - results/ch5/metrics/forecast_monodepth2_500ms.json
+      - results/ch5/metrics/forecast_monodepth2_1s.json
+      - results/ch5/metrics/copy_last_500ms.json
+      - results/ch5/metrics/copy_last_1s.json
+      - results/ch5/metrics/train_mean_500ms.json
+      - results/ch5/metrics/train_mean_1s.json
+      - results/ch5/metrics/depth_t_500ms.json
+      - results/ch5/metrics/depth_t_1s.json
+      - results/ch5/metrics/ablation_a.json
+      - results/ch5/metrics/ablation_b.json
+      - results/ch5/metrics/ablation_c.json
+      - results/ch5/metrics/ablation_d.json
+      - results/ch5/per_image/ours_500ms.csv
+      - results/ch5/per_image/ours_1s.csv
+      - results/ch5/per_image/forecast_monodepth2_500ms.csv
+      - results/ch5/per_image/forecast_monodepth2_1s.csv
+      - results/ch5/per_image/copy_last_500ms.csv
+      - results/ch5/per_image/copy_last_1s.csv
+      - results/ch5/per_image/train_mean_500ms.csv
+      - results/ch5/per_image/train_mean_1s.csv
+      - results/ch5/per_image/depth_t_500ms.csv
+      - results/ch5/per_image/depth_t_1s.csv
+      - results/ch5/per_image/ablation_a.csv
+      - results/ch5/per_image/ablation_b.csv
+      - results/ch5/per_image/ablation_c.csv
+      - results/ch5/per_image/ablation_d.csv
+      - results/ch5/samples/ours_500ms.npz
+      - results/ch5/samples/forecast_monodepth2_500ms.npz
+      - results/ch5/pose/ours.json
+      - results/ch5/pose/monodepth2.json
+      - results/ch5/pose/mean_odometry.json
+      - results/ch4/metrics/monodepth2.json   # the non-forecasting rows of tab:distance_filtred
+      - runs/ch5                              # training times and curves
+      - data/synth/kitti                      # the context frames of fig:icpr_qualitative
+      - src/depthcast/report
+      - src/depthcast/claims/bootstrap.py
+      - src/depthcast/metrics/depth.py
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch5
+    outs:
+      - results/ch5/ch5.ipynb:
+          cache: false
+      - results/ch5/ch5.html:
+          cache: false
+      - results/ch5/tables:
+          cache: false
+      - results/ch5/figures:
           cache: false
 
   # Chapter 3, "Improving generalization using cGANs": the day→night adapter

@@ -409,6 +409,131 @@ ch4:
         num_workers: 0
         device: cpu
         deterministic: true
+ch5:
+  context: 4
+  model:
+    encoder: resnet18
+    encoder_weights: runs/ch4/monodepth2/depth_encoder.safetensors
+    pose_encoder: resnet18
+    pose_weights: runs/ch4/monodepth2/pose_encoder.safetensors
+    decoder_channels:
+    - 16
+    - 32
+    - 64
+    - 128
+    - 256
+    embed_channels: 64
+    d_model: 256
+    heads: 4
+    layers: 3
+    ffn: 512
+    pose_width: 256
+    min_depth: 0.1
+    max_depth: 100.0
+  loss:
+    ssim_alpha: 0.15
+    smoothness: 0.001
+    scales: 4
+    min_reprojection: true
+    automask: true
+    upsample: true
+  train:
+    batch_size: 4
+    lr: 0.0002
+    weight_decay: 0.0
+    max_steps: 100
+    checkpoint_every: 50
+    log_every: 10
+    num_workers: 0
+    device: cpu
+    deterministic: true
+  precision: fp32
+  threads: 2
+  lr_decay_at: 0.75
+  augment: true
+  automask_warmup: 30
+  variants:
+    ours_500ms:
+      family: tam
+      horizon: 5
+      tam: true
+      shared_encoder: false
+      scales: 4
+      automask: true
+    ours_1s:
+      family: tam
+      horizon: 10
+      tam: true
+      shared_encoder: false
+      scales: 4
+      automask: true
+    forecast_monodepth2_500ms:
+      family: forecast_monodepth2
+      horizon: 5
+      tam: false
+      shared_encoder: false
+      scales: 4
+      automask: true
+    forecast_monodepth2_1s:
+      family: forecast_monodepth2
+      horizon: 10
+      tam: false
+      shared_encoder: false
+      scales: 4
+      automask: true
+    ablation_a:
+      family: tam
+      horizon: 5
+      tam: false
+      shared_encoder: false
+      scales: 4
+      automask: true
+    ablation_b:
+      family: tam
+      horizon: 5
+      tam: true
+      shared_encoder: true
+      scales: 4
+      automask: true
+    ablation_c:
+      family: tam
+      horizon: 5
+      tam: true
+      shared_encoder: false
+      scales: 1
+      automask: true
+    ablation_d:
+      family: tam
+      horizon: 5
+      tam: true
+      shared_encoder: false
+      scales: 4
+      automask: false
+  pose:
+    train_sequences:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    test_sequences:
+    - 9
+    - 10
+    horizon: 5
+    train:
+      batch_size: 4
+      lr: 0.0002
+      weight_decay: 0.0
+      max_steps: 100
+      checkpoint_every: 50
+      log_every: 10
+      num_workers: 0
+      device: cpu
+      deterministic: true
 bench:
   repeats: 5
   n_images: 8

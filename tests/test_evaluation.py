@@ -344,21 +344,38 @@ def test_fill_nearest_copies_the_nearest_point():
         references.fill_nearest(np.zeros((2, 2), np.float32))
 
 
-def test_copy_last_scan_forecasts_with_the_scan_of_n_frames_before(smoke_root, tmp_path):
+def test_copy_last_scan_forecasts_t_plus_n_with_the_scan_of_t(smoke_root, tmp_path):
     params = _params(smoke_root)
-    references.fit_reference("copy_last_scan_0.5s", params, tmp_path, progress=False)
-    model = registry.load_depth_model("copy_last_scan_0.5s", tmp_path, params)
-    assert model.median_scaling is False
-    folder, frame, cam = next(e for e in _test_entries(smoke_root) if e[1] >= 5)
+    references.fit_reference("copy_last_scan", params, tmp_path, progress=False)
+    model = ev.as_forecast(registry.load_depth_model("copy_last_scan", tmp_path, params), 5)
+    assert model.median_scaling is False and model.target_offset == 5 and model.input_offsets == (0,)
+    folder, frame, cam = _test_entries(smoke_root)[0]
     entry = kitti_raw.SplitEntry(folder=folder, frame=frame, side="l" if cam == 2 else "r")
     pred = model.predict(torch.zeros(1, 1, 3, 8, 8), entries=[entry])[0, 0].numpy()
-    past = _lidar(smoke_root, folder, frame - 5, cam)
-    assert pred.shape == past.shape and (pred > 0).all()
-    assert np.allclose(pred[past > 0], past[past > 0])  # the old scan, copied where it has points
-    assert not np.allclose(pred[past > 0], _lidar(smoke_root, folder, frame, cam)[past > 0], atol=0.5)
-    early = kitti_raw.SplitEntry(folder=folder, frame=2, side=entry.side)
-    with pytest.raises(Exception, match="no scan 5 frames earlier"):
-        model.predict(torch.zeros(1, 1, 3, 8, 8), entries=[early])
+    now = _lidar(smoke_root, folder, frame, cam)
+    assert pred.shape == now.shape and (pred > 0).all()
+    assert np.allclose(pred[now > 0], now[now > 0])  # the present scan, copied where it has points
+    later = _lidar(smoke_root, folder, frame + 5, cam)
+    both = (now > 0) & (later > 0)
+    assert not np.allclose(pred[both], later[both], atol=0.5)   # ... which is not the future's
+
+
+def test_a_forecast_is_scored_against_the_gt_of_t_plus_n(smoke_root, tmp_path, families):
+    params = _params(smoke_root)
+    oracle = registry.load_depth_model("test_oracle", _run_dir(tmp_path, factor=1.0, median_scaling=False), params)
+    future = ev.evaluate(ev.as_forecast(oracle, 3), params, chapter="ch5", name="m",
+                                 results=tmp_path / "r", progress=False)
+    # the oracle predicts the GT of t; scored against t+3 it is wrong, yet every item keeps t's split line
+    assert future["all"]["abs_rel"] > 0.01 and future["_meta"]["target_offset"] == 3
+    present = ev.evaluate(oracle, params, chapter="ch5", name="p", results=tmp_path / "r", progress=False)
+    assert present["all"]["abs_rel"] == pytest.approx(0, abs=1e-6) and "target_offset" not in present["_meta"]
+    items = lambda name: set(pd.read_csv(tmp_path / f"r/ch5/per_image/{name}.csv")["item"])  # noqa: E731
+    assert items("m") == items("p")
+    with pytest.raises(Exception, match=r"forecast target frame .* \(t\+40\) does not exist"):
+        ev.evaluate(ev.as_forecast(oracle, 40), params, chapter="ch5", name="x",
+                            results=tmp_path / "r", progress=False)
+    with pytest.raises(Exception, match="forecasts 3 frames ahead"):
+        ev.as_forecast(ev.as_forecast(oracle, 3), 5)
 
 
 # --------------------------------------------------------------------- (e) no synth_gt: nulls

@@ -118,6 +118,20 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert set(json.loads((repo / "results/ch4/segmenter/mask_quality.json").read_text())["per_class"]) == {
         "car", "pedestrian", "cyclist"}
     assert all(ledger[f"C4.{i}"]["verdict"] != "not measured yet" for i in range(1, 4))
+    # chapter 5: every variant and reference scored against the GT of t+n, tab:pose's ATE, C5.1-C5.5 measured
+    for name, offset in (("ours_500ms", 5), ("ours_1s", 10), ("forecast_monodepth2_500ms", 5), ("ablation_a", 5),
+                         ("copy_last_1s", 10), ("train_mean_500ms", 5), ("depth_t_500ms", 5)):
+        result = json.loads((repo / f"results/ch5/metrics/{name}.json").read_text())
+        assert result["_meta"]["target_offset"] == offset and result["all"]["abs_rel"] > 0, name
+    assert json.loads((repo / "results/ch5/metrics/ours_500ms.json").read_text())["_meta"]["input_offsets"] == [
+        -3, -2, -1, 0]
+    for name in ("ours", "monodepth2", "mean_odometry"):
+        pose = json.loads((repo / f"results/ch5/pose/{name}.json").read_text())
+        assert set(pose["sequences"]) == {"09", "10"} and all(s["n_snippets"] > 0 for s in pose["sequences"].values())
+    table = (repo / "results/ch5/tables/tab_depth-accuracy.md").read_text()
+    assert "measured here" in table and "thesis (reported)" in table
+    assert '"image/png"' in (repo / "results/ch5/ch5.ipynb").read_text()
+    assert all(ledger[f"C5.{i}"]["verdict"] != "not measured yet" for i in range(1, 6))
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

@@ -110,6 +110,29 @@ def _ch4_object_poses(args) -> int:
     return 0
 
 
+def _ch5_pose(args) -> int:
+    from depthcast.data.odometry_frames import OdometryFrames
+    from depthcast.evaluation import odometry
+    from depthcast.experiments import ch5
+
+    p = load_params(args.params)
+    cfg = p.ch5.pose
+    if args.step == "train":
+        metrics = ch5.train_pose(p, args.model)
+        print(f"ch5/pose_{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
+        return 0
+    frames = OdometryFrames(p.data.root("kitti_odometry"), p.data.height, p.data.width)
+    if args.model == "mean_odometry":
+        step, meta = odometry.mean_step_predictor(frames, cfg.train_sequences, cfg.horizon)
+    else:
+        step, meta = ch5.pose_step_predictor(p, args.model, frames), {}
+    result = odometry.evaluate_pose(step, frames, cfg.test_sequences, p.ch5.context, cfg.horizon, name=args.model,
+                                    meta=meta)
+    ates = ", ".join(f"{s} {r['ate_mean']:.4f} ± {r['ate_std']:.4f}" for s, r in result["sequences"].items())
+    print(f"ch5/pose {args.model}: ATE {ates}; translation cosine {result['translation_cosine']['mean']:.3f}")
+    return 0
+
+
 def _pretrain(args) -> int:
     from depthcast.experiments import pretrain
 
@@ -120,11 +143,11 @@ def _pretrain(args) -> int:
 
 
 def _evaluate(args) -> int:
-    from depthcast.evaluation.depth import evaluate, output_paths
+    from depthcast.evaluation.depth import as_forecast, evaluate, output_paths
     from depthcast.models.registry import load_depth_model
 
     p = load_params(args.params)
-    model = load_depth_model(args.family, args.run_dir, p)
+    model = as_forecast(load_depth_model(args.family, args.run_dir, p), args.target_offset)
     result = evaluate(model, p, chapter=args.chapter, name=args.model)
     fmt = lambda row: "null" if row is None else f"{row['abs_rel']:.4f}"  # noqa: E731
     print(f"{args.chapter}/{args.model}: AbsRel all {fmt(result['all'])}, static {fmt(result['static'])}, "
@@ -206,9 +229,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="results/claims.json")
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
-    p.add_argument("chapter", choices=["ch4", "ch4_instance"],
-                   help="ch4: the Monodepth2-style baseline; ch4_instance: ours, A1-A6, insta_dm, manydepth")
+    p.add_argument("chapter", choices=["ch4", "ch4_instance", "ch5"],
+                   help="ch4: the Monodepth2-style baseline; ch4_instance: ours, A1-A6, insta_dm, manydepth; "
+                        "ch5: a key of ch5.variants")
     p.add_argument("model")
+    p = command("ch5-pose", _ch5_pose, "stage: train a tab:pose model on odometry 00-08 into runs/ch5/pose_MODEL, "
+                "or score one on 09/10 into results/ch5/pose/MODEL.json")
+    p.add_argument("step", choices=("train", "evaluate"))
+    p.add_argument("model", help="ours | monodepth2 (train, evaluate) | mean_odometry (evaluate)")
     command("ch4-segmenter", _ch4_segmenter, "stage: train and score chapter 4's instance segmenter (Mask R-CNN)")
     p = command("ch4-object-poses", _ch4_object_poses, "stage: score a chapter-4 model's object motions against "
                 "the renderer's into results/ch4/object_poses/MODEL.*")
@@ -222,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, help="result name (e.g. monodepth2, A6, ours_0.5s)")
     p.add_argument("--family", required=True, help="model family (depthcast.models.registry.FAMILIES)")
     p.add_argument("--run-dir", required=True, type=Path, help="what the family's training stage wrote")
+    p.add_argument("--target-offset", type=int, default=None,
+                   help="score against the GT of frame t+N: the forecast horizon of a model that predicts the "
+                        "present (a reference; today's depth reused as the forecast); a forecaster has its own")
     p = command("reference", _reference, "stage: fit a reference predictor (train_mean) into runs/references/")
     p.add_argument("name")
     p.add_argument("--run-dir", type=Path, default=Path("runs/references"))

@@ -258,6 +258,96 @@ class Ch4InstanceConfig(Section):
     segmenter: dict[str, Any]
 
 
+class Ch5NetConfig(Section):
+    """Chapter 5's networks (``depthcast.models.forecaster``): the encoders, the TAM, the decoder."""
+
+    encoder: str                       # timm model, applied to every context frame (thesis ResNet-34)
+    encoder_weights: str | None        # local weights file; null = from scratch
+    pose_encoder: str
+    pose_weights: str | None
+    decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]   # strides 1 .. 16
+    embed_channels: PositiveInt        # the TAM's embedding projection: 1x1 conv to this, then linear
+    d_model: PositiveInt               # thesis 2048
+    heads: PositiveInt                 # thesis 16
+    layers: PositiveInt                # thesis N = 3
+    ffn: PositiveInt                   # transformer feed-forward width
+    pose_width: PositiveInt            # the pose decoder's channels (Monodepth2: 256)
+    min_depth: PositiveFloat           # D = 1 / (a sigma + b) in [min_depth, max_depth] (thesis 0.1 .. 100)
+    max_depth: PositiveFloat
+
+    _range = model_validator(mode="after")(lambda self: _depth_range_ordered(self))
+
+    @model_validator(mode="after")
+    def _heads_divide(self) -> "Ch5NetConfig":
+        if self.d_model % self.heads:
+            raise ValueError(f"d_model ({self.d_model}) must be a multiple of heads ({self.heads})")
+        return self
+
+
+class Ch5VariantConfig(Section):
+    """One trained chapter-5 model: a row of tab:depth-accuracy or tab:ablation.
+
+    ``family``: ``tam`` (the thesis's forecaster) or ``forecast_monodepth2`` (Monodepth2 on the
+    concatenated context); ``horizon``: n frames ahead (5 = 0.5 s, 10 = 1 s at 10 Hz); the four
+    ablation switches of tab:ablation: (a) ``tam`` false = the last-level features concatenated,
+    (b) ``shared_encoder`` = the pose decoder on the depth encoder's features, (c) ``scales`` 1,
+    (d) ``automask`` false. ForecastMonodepth2 has neither a TAM nor a shared encoder.
+    """
+
+    family: Literal["tam", "forecast_monodepth2"]
+    horizon: PositiveInt
+    tam: bool
+    shared_encoder: bool
+    scales: Annotated[int, Field(ge=1, le=4)]
+    automask: bool
+
+    @model_validator(mode="after")
+    def _switches_apply(self) -> "Ch5VariantConfig":
+        if self.family == "forecast_monodepth2" and (self.tam or self.shared_encoder):
+            raise ValueError("forecast_monodepth2 has no TAM and no shared encoder: set tam and shared_encoder false")
+        return self
+
+
+class Ch5PoseConfig(Section):
+    """tab:pose: the forecaster and a non-forecasting pose network trained from scratch on the
+    odometry sequences ``train_sequences`` (00-08), scored on ``test_sequences`` (09, 10)."""
+
+    train_sequences: Annotated[list[NonNegativeInt], Field(min_length=1)]
+    test_sequences: Annotated[list[NonNegativeInt], Field(min_length=1)]
+    horizon: PositiveInt                 # the forecast step n; ATE snippets are 5 poses n frames apart
+    train: TrainConfig
+
+    @model_validator(mode="after")
+    def _no_leakage(self) -> "Ch5PoseConfig":
+        shared = sorted(set(self.train_sequences) & set(self.test_sequences))
+        if shared:
+            raise ValueError(f"sequences {shared} are both trained and tested on")
+        return self
+
+
+class Ch5Config(Section):
+    """Chapter 5: self-supervised forecasting of depth and ego-motion (experiments/ch5.py)."""
+
+    context: PositiveInt                 # k context frames t-(k-1) .. t (thesis 4)
+    model: Ch5NetConfig
+    loss: ObjectiveConfig                # the variants' scales / automask override these two
+    train: TrainConfig
+    precision: Literal["fp32", "bf16"]
+    threads: PositiveInt
+    lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # thesis: x0.1 at epoch 15 of 20
+    augment: bool                        # flip p = 0.5 + colour jitter, the same on every frame of a snippet
+    automask_warmup: NonNegativeInt
+    # each key names its result files and its stages' params (ch5.variants.KEY): no dots in it
+    variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch5VariantConfig]
+    pose: Ch5PoseConfig
+
+    @model_validator(mode="after")
+    def _has_variants(self) -> "Ch5Config":
+        if not self.variants:
+            raise ValueError("variants must name at least one model")
+        return self
+
+
 class Ch3SegmenterConfig(Section):
     """The segmentation model M of chapter 3 (DeepLabV3+, ``depthcast.models.segmentation``)."""
 
@@ -478,6 +568,7 @@ class Params(Section):
     ch3: Ch3Config
     pretrain: PretrainConfig
     ch4: Ch4Config
+    ch5: Ch5Config
     bench: BenchConfig
 
 
@@ -616,6 +707,50 @@ def _ch4_instance(name: str) -> dict:
                 manydepth=dict(nets, num_bins=32), segmenter=segmenter)
 
 
+def _ch5_variants() -> dict:
+    """tab:depth-accuracy's trained rows at 0.5 s and 1 s, and tab:ablation's (a)-(d) at 0.5 s."""
+    ours = dict(family="tam", horizon=5, tam=True, shared_encoder=False, scales=4, automask=True)
+    fm2 = dict(ours, family="forecast_monodepth2", tam=False)
+    return {"ours_500ms": ours, "ours_1s": dict(ours, horizon=10),
+            "forecast_monodepth2_500ms": fm2, "forecast_monodepth2_1s": dict(fm2, horizon=10),
+            "ablation_a": dict(ours, tam=False), "ablation_b": dict(ours, shared_encoder=True),
+            "ablation_c": dict(ours, scales=1), "ablation_d": dict(ours, automask=False)}
+
+
+def _ch5(name: str) -> dict:
+    """Chapter 5. paper: the thesis (ResNet-34 encoders from ImageNet, d_model 2048, 16 heads, N = 3,
+    20 epochs of batch 8, lr 1e-4 decayed x0.1 at epoch 15). cpu / smoke: ResNet-18 encoders
+    started from the chapter-4 baseline's trained encoders (as the instance study), a small TAM."""
+    def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
+        return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
+                    log_every=log, num_workers=workers, device=device, deterministic=det)
+
+    if name == "paper":
+        net = dict(encoder="resnet34", encoder_weights=None, pose_encoder="resnet34", pose_weights=None,
+                   decoder_channels=[16, 32, 64, 128, 256], embed_channels=128, d_model=2048, heads=16, layers=3,
+                   ffn=2048, pose_width=256, min_depth=0.1, max_depth=100.0)
+        steps = 20 * 19_905 // 8
+        return dict(context=4, model=net, loss=_OBJECTIVE, train=train(8, 1e-4, steps, 5000, 100, 8, "auto", False),
+                    precision="fp32", threads=8, lr_decay_at=15 / 20, augment=True, automask_warmup=0,
+                    variants=_ch5_variants(),
+                    pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=5,
+                              train=train(8, 1e-4, 20 * 20_400 // 8, 5000, 100, 8, "auto", False)))
+    smoke = name == "smoke"
+    net = dict(encoder="resnet18", encoder_weights=TRUNK_DEPTH_WEIGHTS, pose_encoder="resnet18",
+               pose_weights=TRUNK_POSE_WEIGHTS, decoder_channels=[16, 32, 64, 128, 256],
+               embed_channels=16 if smoke else 64, d_model=32 if smoke else 256, heads=4, layers=1 if smoke else 3,
+               ffn=64 if smoke else 512, pose_width=64 if smoke else 256, min_depth=0.1, max_depth=100.0)
+    if smoke:
+        depth_train, pose_train, warmup = train(2, 2e-4, 2, 2, 1), train(2, 2e-4, 2, 2, 1), 1
+    else:
+        depth_train, pose_train, warmup = train(4, 2e-4, 100, 50, 10), train(4, 2e-4, 100, 50, 10), 30
+    # smoke: the odometry sequences have 16 frames, too few for 5 poses 5 frames apart after a context of 4
+    return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
+                lr_decay_at=0.75, augment=True, automask_warmup=warmup, variants=_ch5_variants(),
+                pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=2 if smoke else 5,
+                          train=pose_train))
+
+
 _EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,
                    samples=4)
 _BACKGROUND = dict(example_height=375, example_width=1242, lidar_density=0.05, seed=0)
@@ -716,7 +851,7 @@ def preset(name: str) -> Params:
     if name not in PRESETS:
         raise ConfigError(f"preset: unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     common = dict(preset=name, seed=0, eval=_EVAL_KITTI, background=_BACKGROUND, pretrain=_pretrain(name),
-                  ch4=_ch4(name))
+                  ch4=_ch4(name), ch5=_ch5(name))
     if name == "smoke":
         cfg = dict(
             common,

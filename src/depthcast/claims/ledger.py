@@ -137,19 +137,19 @@ def _c4_3(root: Path) -> ClaimResult:
 # ------------------------------------------------------------------------------------ chapter 5
 @claim("C5.1", "ch5", "The TAM forecaster beats ForecastMonodepth2, copy-last-scan and train-set-mean at 0.5 s.")
 def _c5_1(root: Path) -> ClaimResult:
-    return all_of([paired_improvement(root, per_image("ch5", f"{b}_0.5s"), per_image("ch5", "ours_0.5s"), DEPTH)
+    return all_of([paired_improvement(root, per_image("ch5", f"{b}_500ms"), per_image("ch5", "ours_500ms"), DEPTH)
                    for b in ("forecast_monodepth2", "copy_last", "train_mean")])
 
 
 @claim("C5.2", "ch5", "Each of TAM, separate encoders, multi-scale and auto-masking helps (ablations a–d).")
 def _c5_2(root: Path) -> ClaimResult:
-    return all_of([paired_improvement(root, per_image("ch5", f"ablation_{k}"), per_image("ch5", "ours_0.5s"), ["abs_rel"])
+    return all_of([paired_improvement(root, per_image("ch5", f"ablation_{k}"), per_image("ch5", "ours_500ms"), ["abs_rel"])
                    for k in "abcd"])
 
 
 @claim("C5.3", "ch5", "Error grows with horizon (1 s worse than 0.5 s); gains are largest at short/mid range.")
 def _c5_3(root: Path) -> ClaimResult:
-    return grows_with(root, [per_image("ch5", "ours_0.5s"), per_image("ch5", "ours_1s")], "abs_rel",
+    return grows_with(root, [per_image("ch5", "ours_500ms"), per_image("ch5", "ours_1s")], "abs_rel",
                       extra="(the range part is read from tab:distance_filtred)")
 
 
@@ -159,10 +159,19 @@ def _c5_4(root: Path) -> ClaimResult:
                       extra="(close = within ±20 % of the pose network's mean ATE)")
 
 
+@claim("C5.5", "ch5", "At 0.5 s the forecaster improves AbsRel over ForecastMonodepth2 most at short and mid range "
+       "(thesis: −16.7 % in [0, 10) m, −8.8 % in [10, 30) m).")
+def _c5_5(root: Path) -> ClaimResult:
+    # per-image rows of each range subset (depthcast.evaluation.depth); the relative size is in tab:distance_filtred
+    return all_of([paired_improvement(root, per_image("ch5", "forecast_monodepth2_500ms"), per_image("ch5", "ours_500ms"),
+                                      ["abs_rel"], subset=subset, extra=f"({subset})")
+                   for subset in ("0-10m", "10-30m")])
+
+
 # ------------------------------------------------------------------------------------ chapter 6
 @claim("C6.1", "ch6", "STDepthFormer's D(t+5) beats the chapter-5 forecaster at 0.5 s.")
 def _c6_1(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch5", "ours_0.5s"), per_image("ch6", "stdepthformer_t+5"), DEPTH)
+    return paired_improvement(root, per_image("ch5", "ours_500ms"), per_image("ch6", "stdepthformer_t+5"), DEPTH)
 
 
 @claim("C6.2", "ch6", "Error grows monotonically over t, t+1, t+3, t+5.")

@@ -17,6 +17,10 @@ Protocol (DESIGN §5, thesis sec:depth-eval and the chapters' setups):
 
 - inputs: the frames at the model's ``input_offsets`` from the test frame, resized to
   ``data.height`` x ``data.width`` (:func:`~depthcast.data.kitti_frames.resize_image`, the training frames' resize), RGB in [0, 1];
+- the scored frame: the test frame ``t`` itself, or, for a forecaster (the model's
+  ``target_offset`` n > 0: thesis ch5/ch6, "the prediction for t+n is compared to the GT of frame
+  t+n"), frame ``t + n`` — its GT, dynamic mask and (in the samples) its image; rows keep the
+  test frame's split line as ``item``, so that every horizon pairs with every other;
 - the predicted depth is inverted to disparity, resized bilinearly to the GT size and inverted
   back (the KITTI convention);
 - ground truth (``eval.gt``): ``lidar`` = the test frame's raw LiDAR scan projected into the
@@ -124,6 +128,30 @@ def _input_frames(drive, entry, offsets: Sequence[int], height: int, width: int)
                                      f"..{entry.frame + max(offsets)} around every test frame")
         out.append(resize_image(drive.image(f, entry.cam), height, width))
     return np.stack(out).transpose(0, 3, 1, 2).astype(np.float32) / 255.0
+
+
+def as_forecast(model, target_offset: int | None):
+    """``model`` scored against the GT of ``t + target_offset`` (``evaluate --target-offset``): a model
+    that predicts the present (a reference, or the depth of frame t reused as the forecast of
+    t + n) gets that horizon; a forecaster keeps its own and must agree; None keeps the model's."""
+    if target_offset is None or int(target_offset) == model.target_offset:
+        return model
+    if target_offset < 0:
+        raise UserError(f"--target-offset must be >= 0 (a forecast horizon in frames), got {target_offset}")
+    if model.target_offset:
+        raise UserError(f"family {model.family!r} forecasts {model.target_offset} frames ahead; it cannot be "
+                        f"scored at --target-offset {target_offset}")
+    return replace(model, target_offset=int(target_offset))
+
+
+def _scored_frame(drive, entry, target_offset: int) -> int:
+    """The frame whose GT scores the prediction: ``t + target_offset`` (a forecaster's horizon)."""
+    frame = entry.frame + target_offset
+    if target_offset and frame not in set(drive.frame_ids(entry.cam)):
+        raise DatasetFormatError(f"{item_id(entry)}: the forecast target frame {frame} (t+{target_offset}) does not "
+                                 f"exist in {drive.path}; a forecast horizon of {target_offset} frames needs that many "
+                                 "frames after every test frame (shorten the horizon or the test split)")
+    return frame
 
 
 def prediction_to_gt_size(depth: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -252,6 +280,7 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
     entries = read_test_split(root)
     drives = Drives(root)
     masks = all(_has_masks(drives(e.folder), e) for e in entries)
+    target = int(model.target_offset)
     device = choose_device(params.train.device)
     pass_entries = _accepts_entries(model.predict)
     height, width = params.data.height, params.data.width
@@ -267,9 +296,10 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
             depth = _check_prediction(out, len(batch), model.family)
             for e, d in zip(batch, depth[:, 0]):
                 drive = drives(e.folder)
-                gt = torch.from_numpy(ground_truth(drive, e.frame, e.cam, cfg.gt))
+                frame = _scored_frame(drive, e, target)
+                gt = torch.from_numpy(ground_truth(drive, frame, e.cam, cfg.gt))
                 pred = prediction_to_gt_size(d, tuple(gt.shape))
-                dynamic = synth_gt.read_dynamic(drive.path, e.frame) if masks else None
+                dynamic = synth_gt.read_dynamic(drive.path, frame) if masks else None
                 try:
                     score = score_image(gt, pred, protocol, dynamic)
                 except EvaluationError as err:
@@ -278,7 +308,7 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
                 score.extra = {"sequence": e.folder, "frame": e.frame, "side": e.side}
                 scores.append(score)
                 if len(samples["rgb"]) < cfg.samples:
-                    _keep_sample(samples, drive, e, gt, pred, score.scale, protocol, dynamic, masks)
+                    _keep_sample(samples, drive, e, frame, gt, pred, score.scale, protocol, dynamic, masks)
             bar.update(len(batch))
 
     result = aggregate(scores, masks)
@@ -286,6 +316,7 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
         "chapter": chapter, "model": name, "family": model.family, "n_images": len(scores),
         "gt": cfg.gt, "synth_gt": masks,
         "input_offsets": list(offsets),
+        **({"target_offset": target} if target else {}),   # forecasters only (the GT is of frame t + n)
         "protocol": {"min_depth": protocol.min_depth, "max_depth": protocol.max_depth, "crop": protocol.crop,
                      "median_scaling": protocol.median_scaling},
         "images_with_points": {k: sum(1 for s in scores if s.metrics.get(k)) for k in
@@ -312,15 +343,17 @@ def per_image_csv(scores: Sequence[ImageScore]) -> str:
     return buf.getvalue()
 
 
-def _keep_sample(samples, drive, entry, gt, pred, scale, protocol, dynamic, masks) -> None:
+def _keep_sample(samples, drive, entry, frame, gt, pred, scale, protocol, dynamic, masks) -> None:
+    """Keep one scored image for figures: ``frame`` is the scored frame (``t + n`` for a forecaster),
+    ``items`` the test frame's split line."""
     if samples["gt"] and tuple(gt.shape) != samples["gt"][0].shape:
         return  # a sample set is one array per kind: keep the images of the first one's size
-    samples["rgb"].append(drive.image(entry.frame, entry.cam))
+    samples["rgb"].append(drive.image(frame, entry.cam))
     scaled = (pred * scale).clamp(protocol.min_depth, protocol.max_depth)
     samples["pred"].append(scaled.numpy().astype(np.float16))
     samples["gt"].append(gt.numpy().astype(np.float16))
     samples["dynamic"].append(np.asarray(dynamic, dtype=bool) if masks else np.zeros(gt.shape, bool))
-    samples["semantic"].append(synth_gt.read_semantic(drive.path, entry.frame) if masks
+    samples["semantic"].append(synth_gt.read_semantic(drive.path, frame) if masks
                                else np.full(gt.shape, NO_SEMANTIC, np.uint8))
     samples.setdefault("items", []).append(item_id(entry))
     samples.setdefault("scale", []).append(scale)

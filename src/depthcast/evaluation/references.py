@@ -14,13 +14,13 @@ training split (Zhou's list, both cameras), pooled over points, under the evalua
 valid range and crop. It is metric, so it is evaluated without median scaling (with it, any
 constant would give the same scores).
 
-``copy_last_scan_0.5s`` and ``copy_last_scan_1s`` ("Copy last LiDAR scan", thesis ch5, after Qi
-et al. 2019): the forecast of frame ``f`` is the LiDAR scan of frame ``f - n`` (n = horizon × 10 Hz)
-projected into the camera as it was then, copied unchanged; pixels without a past point take the
-nearest past point's depth (the evaluation needs a positive depth at every GT point). Metric, no
-median scaling. Its ``predict(frames, *, entries)`` takes the batch's split entries (the
-evaluation passes them to a ``predict`` with that keyword); an entry without ``n`` past frames
-is refused, so a forecasting split must start late enough.
+``copy_last_scan`` ("Copy last LiDAR scan", thesis ch5, after Qi et al. 2019): the forecast of
+frame ``t + n`` is the LiDAR scan of the last observed frame ``t`` (the evaluated test frame)
+projected into the camera as it was then, copied unchanged; pixels without a point take the
+nearest point's depth (the evaluation needs a positive depth at every GT point). Metric, no
+median scaling. Its horizon is the evaluation's target offset (``evaluate --target-offset n``:
+scored against the GT of ``t + n``); its ``predict(frames, *, entries)`` takes the batch's split
+entries (the evaluation passes them to a ``predict`` with that keyword).
 """
 
 from __future__ import annotations
@@ -104,35 +104,23 @@ def fill_nearest(sparse: np.ndarray) -> np.ndarray:
     return sparse[rows, cols]
 
 
-def copy_last_scan(horizon_s: float) -> Reference:
-    frames_back = round(horizon_s * KITTI_FPS)
+def fit_copy_last_scan(params, progress: bool = True) -> dict:
+    return {}  # nothing to fit: it reads the test frame's own scan
 
-    def fit(params, progress: bool = True) -> dict:
-        return {"horizon_s": horizon_s, "frames_back": frames_back}
 
-    def build(stats: dict, params) -> DepthModel:
-        drives, n = Drives(params.data.root("kitti")), int(stats["frames_back"])
+def build_copy_last_scan(stats: dict, params) -> DepthModel:
+    drives = Drives(params.data.root("kitti"))
 
-        def predict(frames: torch.Tensor, *, entries) -> torch.Tensor:
-            maps = []
-            for e in entries:
-                past = e.frame - n
-                if past not in drives(e.folder).frame_ids(e.cam):
-                    raise DatasetFormatError(f"{e.folder} frame {e.frame}: no scan {n} frames earlier "
-                                             f"(copy_last_scan needs a split whose frames have {horizon_s} s of past)")
-                maps.append(fill_nearest(ground_truth(drives(e.folder), past, e.cam, "lidar")))
-            return torch.from_numpy(np.stack(maps)).float()[:, None]
+    def predict(frames: torch.Tensor, *, entries) -> torch.Tensor:
+        maps = [fill_nearest(ground_truth(drives(e.folder), e.frame, e.cam, "lidar")) for e in entries]
+        return torch.from_numpy(np.stack(maps)).float()[:, None]
 
-        return DepthModel(family=f"copy_last_scan_{horizon_s:g}s", predict=predict, input_offsets=(0,),
-                          median_scaling=False)
-
-    return Reference(fit, build)
+    return DepthModel(family="copy_last_scan", predict=predict, input_offsets=(0,), median_scaling=False)
 
 
 REFERENCES: dict[str, Reference] = {
     "train_mean": Reference(fit_train_mean, build_train_mean),
-    "copy_last_scan_0.5s": copy_last_scan(0.5),
-    "copy_last_scan_1s": copy_last_scan(1.0),
+    "copy_last_scan": Reference(fit_copy_last_scan, build_copy_last_scan),
 }
 
 
@@ -184,11 +172,6 @@ def load_train_mean_scaled(run_dir: str | Path, params) -> DepthModel:
                       median_scaling=True)
 
 
-def load_copy_last_scan_05(run_dir: str | Path, params) -> DepthModel:
-    """Family ``copy_last_scan_0.5s`` of :data:`depthcast.models.registry.FAMILIES`."""
-    return load_reference("copy_last_scan_0.5s", run_dir, params)
-
-
-def load_copy_last_scan_1(run_dir: str | Path, params) -> DepthModel:
-    """Family ``copy_last_scan_1s``."""
-    return load_reference("copy_last_scan_1s", run_dir, params)
+def load_copy_last_scan(run_dir: str | Path, params) -> DepthModel:
+    """Family ``copy_last_scan`` of :data:`depthcast.models.registry.FAMILIES`."""
+    return load_reference("copy_last_scan", run_dir, params)

@@ -22,8 +22,8 @@ FAMILIES: dict[str, str] = {
     "ch4_instance": "depthcast.experiments.ch4_instance:load_trained",   # ours, A1-A7, insta_dm, manydepth
     "train_mean": "depthcast.evaluation.references:load_train_mean",
     "train_mean_scaled": "depthcast.evaluation.references:load_train_mean_scaled",
-    "copy_last_scan_0.5s": "depthcast.evaluation.references:load_copy_last_scan_05",
-    "copy_last_scan_1s": "depthcast.evaluation.references:load_copy_last_scan_1",
+    "copy_last_scan": "depthcast.evaluation.references:load_copy_last_scan",
+    "ch5_forecaster": "depthcast.experiments.ch5:load_forecaster",   # ours, ablations, ForecastMonodepth2
 }
 
 
@@ -37,12 +37,16 @@ class DepthModel:
     (B, 1, h, w) in the model's own units at any resolution; the evaluation resizes its inverse
     (disparity) to the GT size, as the KITTI protocol does.
     ``median_scaling``: False for stereo-trained (metric) models.
+    ``target_offset``: the frame whose depth ``predict`` returns, relative to the evaluated frame
+    ``t``: 0 for depth inference; ``n`` for a forecaster of ``D(t+n)`` from the context ending at
+    ``t``, scored against the ground truth of frame ``t + n`` (thesis ch5/ch6).
     """
 
     family: str
     predict: Callable[[torch.Tensor], torch.Tensor]
     input_offsets: tuple[int, ...] = (0,)
     median_scaling: bool = True
+    target_offset: int = 0
 
 
 class UnknownFamilyError(UserError, KeyError):

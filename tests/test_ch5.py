@@ -1,0 +1,202 @@
+"""Chapter 5: the TAM, the forecasting snippets, the forecasting objective, tab:pose's protocol, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from depthcast.config import ConfigError, Ch5VariantConfig, preset, validate
+from depthcast.data.sequences import SnippetError, build_index, ch5
+from depthcast.depthkit.common import Objective, family_loss
+from depthcast.depthkit.forecast import ForecastLoss, Forecaster, build_forecaster
+from depthcast.evaluation.odometry import snippet_starts, true_steps
+from depthcast.geometry import inverse_warp, pose_vec_to_matrix
+from depthcast.losses.reprojection import ObjectiveOptions
+from depthcast.metrics.pose import compute_ate, snippet_positions
+from depthcast.models import forecaster as fc
+
+OURS = Ch5VariantConfig(family="tam", horizon=5, tam=True, shared_encoder=False, scales=4, automask=True)
+
+
+def _tam(**kw) -> fc.TemporalAggregation:
+    torch.manual_seed(0)
+    args = dict(channels=8, feature_size=(2, 3), d_model=16, heads=2, layers=2, ffn=32, embed_channels=4)
+    return fc.TemporalAggregation(**(args | kw)).eval()
+
+
+# ------------------------------------------------------------------------------------------ the TAM
+@pytest.mark.parametrize("k", [1, 2, 4, 7])
+def test_tam_gives_one_token_per_frame_for_any_context_length(k):
+    assert _tam()(torch.randn(3, k, 8, 2, 3)).shape == (3, k, 16)
+
+
+def test_tam_depends_on_the_frames_order_and_only_through_the_temporal_encoding(monkeypatch):
+    tam = _tam()
+    x = torch.randn(2, 4, 8, 2, 3)
+    perm = [2, 0, 3, 1]
+    with torch.no_grad():
+        out, shuffled = tam(x), tam(x[:, perm])
+    # the present frame's token (what the decoder reads) changes when the past is reordered
+    assert not torch.allclose(out[:, -1], shuffled[:, -1], atol=1e-4)
+    # control: without the temporal encoding a transformer is permutation-equivariant, so the
+    # test above would fail: the tokens are just permuted along with the frames
+    monkeypatch.setattr(fc, "temporal_encoding", lambda k, d, device=None: torch.zeros(k, d))
+    with torch.no_grad():
+        plain, plain_shuffled = tam(x), tam(x[:, perm])
+    torch.testing.assert_close(plain[:, perm], plain_shuffled, atol=1e-5, rtol=1e-5)
+
+
+def test_temporal_encoding_gives_the_present_the_same_code_for_any_k():
+    torch.testing.assert_close(fc.temporal_encoding(4, 16)[-1], fc.temporal_encoding(9, 16)[-1])
+    assert fc.temporal_encoding(4, 16)[-1, 1::2].eq(1).all()   # offset 0: cos(0) = 1
+
+
+@pytest.mark.parametrize("variant", list(preset("smoke").ch5.variants))
+def test_every_variant_forecasts_full_resolution_depth_and_a_pose(variant):
+    p = preset("smoke")
+    net = p.ch5.model.model_copy(update={"encoder_weights": None, "pose_weights": None})
+    v = p.ch5.variants[variant]
+    model = build_forecaster(net, v, 4, (64, 192))
+    disps, (axis_angle, translation) = model(torch.rand(2, 4, 3, 64, 192))
+    assert [d.shape[-2:] for d in disps] == [(64 // 2**s, 192 // 2**s) for s in range(v.scales)]
+    assert axis_angle.shape == translation.shape == (2, 3)
+    with pytest.raises(ValueError, match="takes \\(B, 4, 3, H, W\\)"):
+        model(torch.rand(2, 3, 3, 64, 192))
+
+
+# ------------------------------------------------------------------------------------ snippets
+def test_a_forecasting_snippet_never_crosses_a_drive_boundary():
+    spec = ch5(10, context=4)          # frames t-3 .. t and t+10
+    index = build_index({"a": range(20), "b": range(100, 118)}, spec)
+    assert [t for s, t in index if s == "a"] == list(range(3, 10))     # 3 .. 9: t+10 <= 19
+    assert [t for s, t in index if s == "b"] == list(range(103, 108))
+    assert build_index({"a": range(12)}, spec) == []     # a drive shorter than k + n frames has none
+
+
+def test_bad_context_and_horizon_are_refused_with_the_key():
+    with pytest.raises(SnippetError, match="context length must be >= 1"):
+        ch5(5, context=0)
+    with pytest.raises(SnippetError, match="horizon n must be >= 1"):
+        ch5(0)
+    raw = preset("smoke").model_dump()
+    raw["ch5"]["context"] = 0
+    with pytest.raises(ConfigError, match="^ch5.context"):
+        validate(raw)
+    raw = preset("smoke").model_dump()
+    raw["ch5"]["variants"]["ours_1s"]["tam"] = "yes"
+    with pytest.raises(ConfigError, match="^ch5.variants.ours_1s.tam"):
+        validate(raw)
+    raw = preset("smoke").model_dump()
+    raw["ch5"]["variants"]["forecast_monodepth2_1s"]["tam"] = True
+    with pytest.raises(ConfigError, match="forecast_monodepth2 has no TAM"):
+        validate(raw)
+    raw = preset("smoke").model_dump()
+    raw["ch5"]["variants"]["ours.1s"] = raw["ch5"]["variants"]["ours_1s"]
+    with pytest.raises(ConfigError, match="ch5.variants"):
+        validate(raw)
+    raw = preset("smoke").model_dump()
+    raw["ch5"]["pose"]["test_sequences"] = [8, 9]
+    with pytest.raises(ConfigError, match="sequences \\[8\\] are both trained and tested on"):
+        validate(raw)
+
+
+# ------------------------------------------------------------------------- the forecasting objective
+H, W = 48, 96
+K = torch.tensor([[[60.0, 0, W / 2 - 0.5], [0, 60.0, H / 2 - 0.5], [0, 0, 1]]])
+
+
+class _Oracle(Forecaster):
+    """Returns a given depth of t+n and a given forecast pose ^{t+n}T_t, whatever the context."""
+
+    def __init__(self, depth: torch.Tensor, axis_angle: torch.Tensor, translation: torch.Tensor):
+        super().__init__(preset("smoke").ch5.model, OURS, 4)
+        self.sigma = (1 / depth - 1 / self.max_depth) / (1 / self.min_depth - 1 / self.max_depth)
+        self.pose_vec = (axis_angle, translation)
+        self.dummy = torch.nn.Parameter(torch.zeros(()))
+
+    def forward(self, context):
+        self._check(context)
+        return [self.sigma], self.pose_vec
+
+
+def _textured(seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    coarse = torch.rand(1, 3, H // 4, W // 4, generator=g)
+    return torch.nn.functional.interpolate(coarse, size=(H, W), mode="bilinear", align_corners=False)
+
+
+def _forecast_batch(axis_angle, translation):
+    """A snippet t-3..t, t+5 where I_{t+5} is I_t seen from the camera moved by ^{t+5}T_t."""
+    present = _textured(1)
+    depth = torch.full((1, 1, H, W), 8.0)
+    T_source_target = pose_vec_to_matrix(axis_angle, translation, invert=True)   # T_{t <- t+n}
+    future, _ = inverse_warp(present, depth, T_source_target, K, padding="border")
+    spec = ch5(5, context=4)
+    frames = [_textured(10 + i) for i in range(3)] + [present, future]   # offsets -3, -2, -1, 0, 5
+    return spec, depth, {"image": torch.stack(frames, dim=1), "K": K}
+
+
+def test_forecasting_objective_is_near_zero_with_the_true_depth_and_pose_and_not_with_a_wrong_pose():
+    axis_angle, translation = torch.tensor([[0.0, 0.02, 0.0]]), torch.tensor([[0.1, 0.0, 0.6]])
+    spec, depth, batch = _forecast_batch(axis_angle, translation)
+    options = ObjectiveOptions(smoothness=0.0, automask=False, scales=1)
+    loss_fn = family_loss(_Oracle(depth, axis_angle, translation), Objective(spec, options))
+    assert isinstance(loss_fn, ForecastLoss)
+    true, _ = loss_fn(_Oracle(depth, axis_angle, translation), batch)
+    wrong, _ = loss_fn(_Oracle(depth, axis_angle, -translation), batch)
+    still, _ = loss_fn(_Oracle(depth, torch.zeros(1, 3), torch.zeros(1, 3)), batch)
+    assert true.item() < 0.03
+    assert wrong.item() > 3 * true.item() and still.item() > 3 * true.item()
+
+
+def test_the_forecasting_loss_refuses_sources_other_than_the_present():
+    axis_angle, translation = torch.zeros(1, 3), torch.zeros(1, 3)
+    spec, depth, batch = _forecast_batch(axis_angle, translation)
+    odd = ch5(5, context=4, sources=(4,))
+    batch["image"] = torch.cat([batch["image"][:, :4], batch["image"][:, 3:4], batch["image"][:, 4:]], dim=1)
+    loss_fn = family_loss(_Oracle(depth, axis_angle, translation), Objective(odd))
+    with pytest.raises(ValueError, match="warps the present frame"):
+        loss_fn(_Oracle(depth, axis_angle, translation), batch)
+
+
+# --------------------------------------------------------------------------------- tab:pose protocol
+def test_snippet_starts_need_the_context_and_five_poses_n_apart():
+    assert snippet_starts(range(30), context=4, n=5) == list(range(3, 10))   # s + 20 <= 29
+    assert snippet_starts(range(30), context=1, n=1) == list(range(0, 26))  # the community's 5 consecutive frames
+    # frame 10 missing: no start whose poses (5: 5, 10, ..) or context (10 .. 13) need it
+    starts = set(snippet_starts([*range(10), *range(11, 40)], context=4, n=5))
+    assert not {5, 10, 11, 12, 13} & starts and {3, 4, 6, 7, 8, 9, 14} <= starts
+
+
+def test_true_steps_chain_back_to_the_trajectory_and_score_zero():
+    rng = np.random.default_rng(0)
+    poses = [np.eye(4)]
+    for _ in range(25):   # a wiggly forward drive, camera-to-first-camera
+        step = pose_vec_to_matrix(torch.tensor(rng.normal(0, 0.02, 3)), torch.tensor([0.05, 0.0, 1.0])).numpy()
+        poses.append(poses[-1] @ step)
+    poses = np.stack(poses)
+    steps = true_steps(poses, [2, 7, 12, 17], n=5)
+    positions = snippet_positions(steps)
+    want = (np.linalg.inv(poses[2]) @ poses[[2, 7, 12, 17, 22]])[:, :3, 3]
+    np.testing.assert_allclose(positions, want, atol=1e-9)
+    assert compute_ate(positions, positions * 3.0) == pytest.approx(0, abs=1e-12)   # scale-aligned
+
+
+def test_a_frame_pair_pose_encoder_is_tiled_over_the_context(tmp_path):
+    from safetensors.torch import save_file
+
+    from depthcast.models.encoders import Encoder
+
+    torch.manual_seed(0)
+    pair = Encoder("resnet18", in_chans=6)
+    path = tmp_path / "pose_encoder.safetensors"
+    save_file({k: v.contiguous() for k, v in pair.net.state_dict().items()}, str(path))
+    net = fc.ContextPoseNet("resnet18", frames=4, weights=path).eval()
+    pair.eval()
+    # the same pair repeated twice over the 4-frame context gives the pair encoder's features
+    x = torch.rand(1, 2, 3, 64, 96)
+    with torch.no_grad():
+        want = pair(x.flatten(1, 2))[-1]
+        got = net.encoder(torch.cat([x, x], dim=1).flatten(1, 2))[-1]
+    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)
