@@ -704,9 +704,10 @@ stages:
         - src/depthcast/models/forecaster.py
         - src/depthcast/training
         - data/synth/kitti
-        # the baseline's trained encoders: every forecaster's starting point (cpu / smoke presets)
+        # the trained baseline: every forecaster's encoders and decoder start from it (cpu / smoke)
         - runs/ch4/monodepth2/depth_encoder.safetensors
         - runs/ch4/monodepth2/pose_encoder.safetensors
+        - runs/ch4/monodepth2/model.safetensors
       params:
         - seed
         - data.kitti_root
@@ -1003,6 +1004,57 @@ stages:
       - results/ch5/per_image/pose_mean_odometry_ate.csv:
           cache: false
 
+  # Does the forecaster forecast? Fed a still context, scored against the GT of t, and its
+  # forecast pose against the true t -> t+n motion (depthcast.experiments.ch5_diagnosis).
+  diagnose_ch5:
+    foreach: [ours_500ms, forecast_monodepth2_500ms]
+    do:
+      cmd: python -m depthcast ch5-diagnose ${item}
+      deps:
+        - src/depthcast/experiments/ch5_diagnosis.py
+        - src/depthcast/experiments/ch5.py
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/forecast.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/geometry
+        - data/synth/kitti
+        - runs/ch5/${item}
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+        - ch5.context
+        - ch5.model
+        - ch5.variants.${item}
+      metrics:
+        - results/ch5/diagnosis/${item}.json:
+            cache: false
+      outs:
+        - results/ch5/metrics/still_context_${item}.json:
+            cache: false
+        - results/ch5/per_image/still_context_${item}.csv:
+            cache: false
+        - results/ch5/samples/still_context_${item}.npz:
+            cache: false
+        - results/ch5/metrics/${item}_at_t.json:
+            cache: false
+        - results/ch5/per_image/${item}_at_t.csv:
+            cache: false
+        - results/ch5/samples/${item}_at_t.npz:
+            cache: false
+
   notebook_ch5:
     cmd: python -m depthcast notebook ch5
     deps:
@@ -1041,6 +1093,14 @@ stages:
       - results/ch5/pose/ours.json
       - results/ch5/pose/monodepth2.json
       - results/ch5/pose/mean_odometry.json
+      - results/ch5/diagnosis/ours_500ms.json
+      - results/ch5/diagnosis/forecast_monodepth2_500ms.json
+      - results/ch5/metrics/still_context_ours_500ms.json
+      - results/ch5/metrics/still_context_forecast_monodepth2_500ms.json
+      - results/ch5/per_image/still_context_ours_500ms.csv
+      - results/ch5/per_image/still_context_forecast_monodepth2_500ms.csv
+      - results/ch5/metrics/ours_500ms_at_t.json
+      - results/ch5/metrics/forecast_monodepth2_500ms_at_t.json
       - results/ch4/metrics/monodepth2.json   # the non-forecasting rows of tab:distance_filtred
       - runs/ch5                              # training times and curves
       - data/synth/kitti                      # the context frames of fig:icpr_qualitative

@@ -422,6 +422,8 @@ ch5:
     - 64
     - 128
     - 256
+    decoder: monodepth2
+    decoder_weights: runs/ch4/monodepth2/model.safetensors
     embed_channels: 64
     d_model: 256
     heads: 4

@@ -519,6 +519,47 @@ if pose["ours"] and pose["monodepth2"]:
 display(Markdown("\n".join(lines) or "_Pose results not measured yet._"))
 
 # %% [markdown]
+# ## Does the forecaster forecast? (evaluation-only checks, not in the thesis)
+#
+# For ours and ForecastMonodepth2 at 0.5 s (stage `diagnose_ch5`,
+# `depthcast.experiments.ch5_diagnosis`): *still context* — the model fed the present frame in
+# all four context slots, scored against the GT of t+n: if it scores as well as with the real
+# context, the forecast does not use the motion the past frames show (the TAM's input); *scored
+# at t* — the same forecasts scored against the GT of frame t: a forecast that fits the present
+# better than the future is today's depth; *forecast pose* — the cosine between the forecast and
+# the true translation of t → t+n on the test frames (the renderer's camera poses), and the
+# rotation's angle error. D(t) reused as D(t+n) (tab:depth-accuracy) is the reference that a
+# forecast has to beat.
+
+# %%
+diag_rows = []
+for m in ("ours", "forecast_monodepth2"):
+    key = f"{m}_500ms"
+    d = (json.loads(p.read_text()) if (p := find("diagnosis", key, "json")) else None)
+    real, still, at_t = metrics_of(key), metrics_of(f"still_context_{key}"), metrics_of(f"{key}_at_t")
+    if d is None or real is None:
+        continue
+    iv = paired(f"still_context_{key}", key)
+    diag_rows.append({
+        "model": NAMES[m], "AbsRel (context t-3..t)": real["all"]["abs_rel"],
+        "AbsRel (still context)": still["all"]["abs_rel"] if still else np.nan,
+        "still − real, 95 % low": iv.low if iv else np.nan, "still − real, 95 % high": iv.high if iv else np.nan,
+        "AbsRel vs GT of t": at_t["all"]["abs_rel"] if at_t else np.nan,
+        "translation cosine": d["translation_cosine"]["mean"],
+        "share cosine > 0.9": d["translation_cosine"]["share_above_0.9"],
+        "rotation error (deg)": d["rotation_error_deg"]["mean"],
+        "depth spread (forecast)": d["depth_spread"]["forecast"],
+        "depth spread (GT of t+n)": d["depth_spread"]["gt_of_t_plus_n"]})
+depth_t = metrics_of("depth_t_500ms")
+table(pd.DataFrame(diag_rows), "tab:ch5_diagnosis",
+      f"Evaluation-only checks of the 0.5 s forecasters (not in the thesis). AbsRel against the GT of t+n with "
+      f"the real and with a still context (the present frame four times; the interval is the paired per-image "
+      f"difference), against the GT of t, the forecast pose against the true t → t+n motion, and the depth maps' "
+      f"spread (std / mean of each map; ~0: a collapsed, constant map). D(t) reused as "
+      f"D(t+n): AbsRel {depth_t['all']['abs_rel']:.3f}. Measured: {SETUP}." if depth_t else
+      f"Evaluation-only checks of the 0.5 s forecasters (not in the thesis). Measured: {SETUP}.")
+
+# %% [markdown]
 # ## tab:ablation — what each part contributes (0.5 s)
 #
 # (a) the TAM replaced by a concatenation of the frames' last-layer features, (b) one encoder

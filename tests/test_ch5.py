@@ -52,10 +52,12 @@ def test_temporal_encoding_gives_the_present_the_same_code_for_any_k():
     assert fc.temporal_encoding(4, 16)[-1, 1::2].eq(1).all()   # offset 0: cos(0) = 1
 
 
+@pytest.mark.parametrize("decoder", ["transposed", "monodepth2"])
 @pytest.mark.parametrize("variant", list(preset("smoke").ch5.variants))
-def test_every_variant_forecasts_full_resolution_depth_and_a_pose(variant):
+def test_every_variant_forecasts_full_resolution_depth_and_a_pose(variant, decoder):
     p = preset("smoke")
-    net = p.ch5.model.model_copy(update={"encoder_weights": None, "pose_weights": None})
+    net = p.ch5.model.model_copy(update={"encoder_weights": None, "pose_weights": None, "decoder_weights": None,
+                                         "decoder": decoder})
     v = p.ch5.variants[variant]
     model = build_forecaster(net, v, 4, (64, 192))
     disps, (axis_angle, translation) = model(torch.rand(2, 4, 3, 64, 192))
@@ -200,3 +202,179 @@ def test_a_frame_pair_pose_encoder_is_tiled_over_the_context(tmp_path):
         want = pair(x.flatten(1, 2))[-1]
         got = net.encoder(torch.cat([x, x], dim=1).flatten(1, 2))[-1]
     torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)
+
+
+class _FakeOdometry:
+    """Two sequences of a wiggly forward drive: what evaluate_pose reads of OdometryFrames."""
+
+    def __init__(self, n_frames: int = 40):
+        rng = np.random.default_rng(1)
+        self.poses = {}
+        for name in ("09", "10"):
+            poses = [np.eye(4)]
+            for _ in range(n_frames - 1):
+                step = pose_vec_to_matrix(torch.tensor(rng.normal(0, 0.01, 3)),
+                                          torch.tensor([rng.normal(0, 0.05), 0.0, 1.0])).numpy()
+                poses.append(poses[-1] @ step)
+            self.poses[name] = np.stack(poses)
+
+    def frames(self, name):
+        return list(range(len(self.poses[name])))
+
+    def camera_poses(self, name):
+        return self.poses[name]
+
+
+def test_evaluate_pose_scores_the_true_motion_zero_and_a_reversed_one_badly(tmp_path):
+    import pandas as pd
+
+    from depthcast.evaluation.odometry import evaluate_pose, mean_step_predictor
+
+    odo = _FakeOdometry()
+    truth = lambda seq, ts: torch.from_numpy(true_steps(odo.poses[seq], ts, 5))  # noqa: E731
+
+    def reversed_(seq, ts):
+        T = true_steps(odo.poses[seq], ts, 5).copy()
+        T[:, :3, 3] *= -1
+        return torch.from_numpy(T)
+
+    good = evaluate_pose(truth, odo, [9, 10], context=4, n=5, name="truth", results=tmp_path)
+    assert all(s["ate_mean"] < 1e-9 and s["n_snippets"] == 40 - 3 - 20 for s in good["sequences"].values())
+    assert good["translation_cosine"]["mean"] == pytest.approx(1.0)
+    bad = evaluate_pose(reversed_, odo, [9, 10], context=4, n=5, name="reversed", results=tmp_path)
+    # the ATE's least-squares scale turns negative and aligns a reversed trajectory perfectly: the
+    # protocol cannot see the direction, the cosine can
+    assert bad["translation_cosine"]["mean"] < -0.99 and bad["sequences"]["09"]["ate_mean"] < 1e-9
+    rows = pd.read_csv(tmp_path / "ch5/per_image/pose_truth_ate.csv")
+    assert list(rows.columns) == ["item", "sequence", "start", "ate"] and rows["item"].iloc[0] == "09 000003"
+    # mean odometry: one constant forward step, right in direction, wrong in the wiggles
+    step, meta = mean_step_predictor(odo, [9], n=5)
+    mean = evaluate_pose(step, odo, [10], context=4, n=5, name="mean", results=tmp_path, meta=meta)
+    assert mean["translation_cosine"]["mean"] > 0.95 and 0 < mean["sequences"]["10"]["ate_mean"]
+    assert meta["mean_translation"][2] == pytest.approx(5.0, rel=0.05)
+    with pytest.raises(ValueError, match="too short"):
+        evaluate_pose(truth, _FakeOdometry(20), [9], context=4, n=5, name="short", results=tmp_path)
+
+
+def test_still_context_feeds_the_present_frame_in_every_slot():
+    from depthcast.experiments.ch5_diagnosis import still_context
+    from depthcast.models.registry import DepthModel
+
+    seen = []
+    model = DepthModel("f", lambda frames: seen.append(frames.clone()) or torch.ones(frames.shape[0], 1, 2, 2),
+                       input_offsets=(-3, -2, -1, 0), target_offset=5)
+    frames = torch.arange(4.0).view(1, 4, 1, 1, 1).expand(1, 4, 3, 2, 2)
+    still = still_context(model)
+    still.predict(frames)
+    assert still.target_offset == 5 and still.input_offsets == model.input_offsets
+    assert torch.equal(seen[0], torch.full_like(frames, 3.0))   # the present (offset 0) everywhere
+
+
+# ------------------------------------------------------------- the objective on the rendered street
+@pytest.fixture(scope="module")
+def tiny_street(tmp_path_factory):
+    from depthcast.config import SynthKittiConfig
+    from depthcast.data.synth.datasets import render_kitti
+
+    root = tmp_path_factory.mktemp("kitti")
+    render_kitti(SynthKittiConfig(height=48, width=160, train_drives=1, test_drives=1, frames=16, test_every=4,
+                                  texture_detail=1.0, stop_drives=0), root, seed=7, workers=1)
+    return root
+
+
+def test_gt_depth_of_t_plus_n_and_the_true_pose_reconstruct_the_static_street(tiny_street):
+    """With the GT depth of t+5 and the true ^{t+5}T_t, I_t warped into t+5 matches I_{t+5} on the
+    static pixels t sees (L1 0.041 measured at 48x160, where 5 frames of forward motion magnify
+    the textures near the pre-filter's limit; a still camera: 0.122), and the oracle forecaster's
+    loss is far below a still camera's."""
+    from depthcast.data.formats import kitti_raw, synth_gt
+    from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames
+    from depthcast.geometry import sample_image, source_pixel_coords
+
+    frames = KittiFrames(tiny_street, 48, 160)               # native size: the GT lines up
+    folder = kitti_raw.read_split(tiny_street / TRAIN_SPLIT, tiny_street)[0].folder
+    drive = frames.drive(folder)
+    t, n = 6, 5
+    image = lambda f: torch.from_numpy(frames(f"{folder}/image_02", f)["image"]).permute(2, 0, 1)[None].float() / 255  # noqa: E731
+    gt = lambda f: torch.from_numpy(synth_gt.read_dense_depth(drive.path, f, 2))[None, None].float()  # noqa: E731
+    depth = gt(t + n)
+    world = synth_gt.read_camera_poses(drive.path)
+    T_t_tn = torch.from_numpy(np.linalg.inv(world[t]) @ world[t + n]).float()[None]   # camera t+n -> camera t
+    Kf = torch.from_numpy(frames(f"{folder}/image_02", t)["K"])[None]
+    warped, inside = inverse_warp(image(t), depth, T_t_tn, Kf, padding="border")
+    pix, z = source_pixel_coords(depth, Kf, T_t_tn)
+    seen = sample_image(gt(t), pix, "zeros", "nearest")      # not occluded in t: the surface t sees there
+    static = (inside.bool() & (depth > 0) & (seen > 0) & ((z - seen).abs() < 0.05 * z)
+              & torch.from_numpy(~synth_gt.read_dynamic(drive.path, t + n))[None, None])
+    assert static.float().mean() > 0.5
+    l1 = lambda a, b: (a - b).abs().mean(1, keepdim=True)[static].mean().item()  # noqa: E731
+    err, still = l1(warped, image(t + n)), l1(image(t), image(t + n))
+    assert err < 0.06 and err < 0.4 * still
+
+    # the same through ForecastLoss: an oracle forecaster with that depth and pose
+    T_tn_t = torch.linalg.inv(T_t_tn)[0]
+    from depthcast.geometry.se3 import matrix_to_axis_angle
+
+    axis_angle, translation = matrix_to_axis_angle(T_tn_t[:3, :3])[None], T_tn_t[:3, 3][None]
+    spec = ch5(n, context=4)
+    batch = {"image": torch.stack([image(t + o) for o in spec.offsets], dim=1), "K": Kf}
+    options = ObjectiveOptions(smoothness=0.0, automask=False, scales=1)
+    true = _Oracle(depth.clamp(0.1, 100), axis_angle, translation)
+    loss_fn = family_loss(true, Objective(spec, options))
+    oracle, _ = loss_fn(true, batch)
+    standing, _ = loss_fn(_Oracle(depth.clamp(0.1, 100), torch.zeros(1, 3), torch.zeros(1, 3)), batch)
+    # measured 0.158 vs 0.261: the whole image, occluded and moving pixels and the SSIM term included
+    assert standing.item() > 1.5 * oracle.item()
+
+
+def test_the_forecaster_starts_as_the_single_frame_model_it_is_given(tmp_path):
+    """With the kit's decoder started from a trained Monodepth2-style model, the TAM's map enters
+    through zero weights: the untrained forecaster's D(t+n) is that model's D(t)."""
+    from safetensors.torch import save_file
+
+    from depthcast.depthkit.monodepth import MonocularDepthPose
+
+    p = preset("smoke")
+    torch.manual_seed(0)
+    single = MonocularDepthPose(p.ch4.model.model_copy(update={"encoder_weights": None, "pose_weights": None}))
+    single.eval()
+    weights, encoder = tmp_path / "model.safetensors", tmp_path / "encoder.safetensors"
+    save_file({k: v.contiguous() for k, v in single.state_dict().items()}, str(weights))
+    save_file({k: v.contiguous() for k, v in single.encoder.net.state_dict().items()}, str(encoder))
+    net = p.ch5.model.model_copy(update={"encoder_weights": str(encoder), "pose_weights": None,
+                                         "decoder_weights": str(weights), "decoder": "monodepth2"})
+    model = build_forecaster(net, OURS, 4, (64, 192)).eval()
+    context = torch.rand(1, 4, 3, 64, 192)
+    with torch.no_grad():
+        torch.testing.assert_close(model.depth_outputs(context)[0], single.depth_outputs(context[:, -1])[0],
+                                   atol=1e-5, rtol=1e-4)
+    with pytest.raises(ValueError, match="transposed decoder has no trained counterpart"):
+        build_forecaster(net.model_copy(update={"decoder": "transposed"}), OURS, 4, (64, 192))
+
+
+def test_a_horizon_longer_than_the_drives_and_a_missing_context_frame_are_one_clear_error(tiny_street, tmp_path):
+    import shutil
+
+    from depthcast.data.formats import kitti_raw
+    from depthcast.data.kitti_frames import KittiFrames
+    from depthcast.evaluation.depth import evaluate
+    from depthcast.experiments.ch5 import Ch5Error, training_set
+    from depthcast.models.registry import DepthModel
+
+    p = preset("smoke")
+    p = p.model_copy(update=dict(data=p.data.model_copy(update=dict(kitti_root=str(tiny_street)))))
+    with pytest.raises(Ch5Error, match="no snippet has the 4 context frames and the frame t\\+20"):
+        training_set(p, ch5(20, context=4))     # the drives have 16 frames
+    assert len(training_set(p, ch5(5, context=4))) > 0
+
+    root = tmp_path / "kitti"
+    shutil.copytree(tiny_street, root)
+    entry = kitti_raw.read_split(root / "splits/eigen/test_files.txt", root)[0]
+    frames = KittiFrames(root, 64, 192)
+    image = frames.drive(entry.folder).path / "image_02" / "data" / f"{entry.frame - 2:010d}.png"
+    image.unlink()
+    p = p.model_copy(update=dict(data=p.data.model_copy(update=dict(kitti_root=str(root)))))
+    model = DepthModel("f", lambda x: torch.ones(x.shape[0], 1, 8, 8), input_offsets=(-3, -2, -1, 0), target_offset=5)
+    with pytest.raises(Exception, match=f"input frame {entry.frame - 2} \\(offset -2\\) does not exist"):
+        evaluate(model, p, chapter="ch5", name="m", results=tmp_path / "r", progress=False)
+    assert not (tmp_path / "r/ch5/metrics/m.json").exists()

@@ -100,7 +100,7 @@ def test_equivalence_within_a_margin(tmp_path):
 
 def test_ledger_without_results_is_all_not_measured(tmp_path):
     ledger = evaluate_all(tmp_path)
-    assert set(ledger) == set(REGISTRY) and len(ledger) == 19
+    assert set(ledger) == set(REGISTRY) and len(ledger) == 20
     for cid, c in ledger.items():
         assert c["verdict"] == "not measured yet", cid
         assert c["effect"] is None and c["interval"] is None and c["files"], cid

@@ -133,6 +133,16 @@ def _ch5_pose(args) -> int:
     return 0
 
 
+def _ch5_diagnose(args) -> int:
+    from depthcast.experiments import ch5_diagnosis
+
+    out = ch5_diagnosis.diagnose(load_params(args.params), args.model)
+    print(f"ch5/{args.model}: AbsRel with a still context {out['abs_rel']['still_context']:.4f}, scored against "
+          f"the GT of t {out['abs_rel']['scored_at_t']:.4f}; forecast translation cosine "
+          f"{out['translation_cosine']['mean']:.3f}, rotation error {out['rotation_error_deg']['mean']:.2f} deg")
+    return 0
+
+
 def _pretrain(args) -> int:
     from depthcast.experiments import pretrain
 
@@ -237,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
                 "or score one on 09/10 into results/ch5/pose/MODEL.json")
     p.add_argument("step", choices=("train", "evaluate"))
     p.add_argument("model", help="ours | monodepth2 (train, evaluate) | mean_odometry (evaluate)")
+    p = command("ch5-diagnose", _ch5_diagnose, "stage: does a chapter-5 forecaster forecast? (still context, "
+                "scored at t, forecast pose direction) into results/ch5/diagnosis/MODEL.json")
+    p.add_argument("model", help="a key of ch5.variants")
     command("ch4-segmenter", _ch4_segmenter, "stage: train and score chapter 4's instance segmenter (Mask R-CNN)")
     p = command("ch4-object-poses", _ch4_object_poses, "stage: score a chapter-4 model's object motions against "
                 "the renderer's into results/ch4/object_poses/MODEL.*")

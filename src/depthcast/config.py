@@ -266,6 +266,13 @@ class Ch5NetConfig(Section):
     pose_encoder: str
     pose_weights: str | None
     decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]   # strides 1 .. 16
+    # the TAM forecaster's decoder: "transposed" = the thesis's (transposed convolutions + BatchNorm,
+    # skips from the present frame's first and last levels); "monodepth2" = the kit's decoder over the
+    # present frame's whole pyramid, which can start from a trained single-frame decoder
+    # (ForecastMonodepth2 always has the Monodepth2 decoder)
+    decoder: Literal["transposed", "monodepth2"]
+    # a trained Monodepth2-style model's weights (its "decoder." tensors are read); null = from scratch
+    decoder_weights: str | None
     embed_channels: PositiveInt        # the TAM's embedding projection: 1x1 conv to this, then linear
     d_model: PositiveInt               # thesis 2048
     heads: PositiveInt                 # thesis 16
@@ -608,6 +615,7 @@ CROPS_WEIGHTS = "runs/pretrain/resnet18/model.safetensors"
 # point of every instance-study model in the cpu and smoke presets (the tables say so)
 TRUNK_DEPTH_WEIGHTS = "runs/ch4/monodepth2/depth_encoder.safetensors"
 TRUNK_POSE_WEIGHTS = "runs/ch4/monodepth2/pose_encoder.safetensors"
+TRUNK_MODEL_WEIGHTS = "runs/ch4/monodepth2/model.safetensors"   # the whole baseline (chapter 5 reads its decoder)
 
 
 def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256), weights: str | None = None) -> dict:
@@ -727,7 +735,8 @@ def _ch5(name: str) -> dict:
 
     if name == "paper":
         net = dict(encoder="resnet34", encoder_weights=None, pose_encoder="resnet34", pose_weights=None,
-                   decoder_channels=[16, 32, 64, 128, 256], embed_channels=128, d_model=2048, heads=16, layers=3,
+                   decoder_channels=[16, 32, 64, 128, 256], decoder="transposed", decoder_weights=None,
+                   embed_channels=128, d_model=2048, heads=16, layers=3,
                    ffn=2048, pose_width=256, min_depth=0.1, max_depth=100.0)
         steps = 20 * 19_905 // 8
         return dict(context=4, model=net, loss=_OBJECTIVE, train=train(8, 1e-4, steps, 5000, 100, 8, "auto", False),
@@ -736,8 +745,12 @@ def _ch5(name: str) -> dict:
                     pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=5,
                               train=train(8, 1e-4, 20 * 20_400 // 8, 5000, 100, 8, "auto", False)))
     smoke = name == "smoke"
+    # cpu / smoke: from scratch, the thesis's transposed-convolution decoder left every forecaster at
+    # the median-scaled constant after 100 steps (AbsRel 0.47-0.50 at 0.5 s); so the decoders start
+    # from the chapter-4 baseline's (the TAM's map enters through zero weights: ours starts as D(t))
     net = dict(encoder="resnet18", encoder_weights=TRUNK_DEPTH_WEIGHTS, pose_encoder="resnet18",
-               pose_weights=TRUNK_POSE_WEIGHTS, decoder_channels=[16, 32, 64, 128, 256],
+               pose_weights=TRUNK_POSE_WEIGHTS, decoder_channels=[16, 32, 64, 128, 256], decoder="monodepth2",
+               decoder_weights=TRUNK_MODEL_WEIGHTS,
                embed_channels=16 if smoke else 64, d_model=32 if smoke else 256, heads=4, layers=1 if smoke else 3,
                ffn=64 if smoke else 512, pose_width=64 if smoke else 256, min_depth=0.1, max_depth=100.0)
     if smoke:

@@ -7,9 +7,11 @@ unwarped ``I_t``, edge-aware smoothness, over the decoder's scales) — one call
 :func:`depthcast.losses.reprojection.self_supervised_loss` with ``I_t`` as the only source.
 
 - :class:`TAMForecaster` — the thesis's network: a shared encoder on every context frame, the
-  Temporal Aggregation Module, the transposed-convolution decoder fed the present frame's skips,
-  and a pose network on the context; ablations (a) without TAM and (b) shared pose/depth features
-  are its switches (``Ch5VariantConfig``).
+  Temporal Aggregation Module, the transposed-convolution decoder fed the present frame's skips
+  (``ch5.model.decoder: transposed``; ``monodepth2``: the kit's decoder over the present frame's
+  pyramid, startable from the chapter-4 baseline's), and a pose network on the context;
+  ablations (a) without TAM and (b) shared pose/depth features are its switches
+  (``Ch5VariantConfig``).
 - :class:`ForecastMonodepth2` — the baseline: Monodepth2's depth and pose networks with the
   context frames concatenated as their input.
 """
@@ -25,7 +27,7 @@ from depthcast.losses.reprojection import self_supervised_loss
 from depthcast.models.depth_decoder import DepthDecoder, sigmoid_to_depth
 from depthcast.models.encoders import Encoder
 from depthcast.models.forecaster import (ConcatenatedFeatures, ContextPoseNet, ForecastDecoder, SharedFeaturePose,
-                                         TemporalAggregation, TokenToMap)
+                                         TemporalAggregation, TokenToMap, load_decoder)
 from depthcast.models.pose import pair_to_source_target
 
 Pose = tuple[torch.Tensor, torch.Tensor]
@@ -69,8 +71,18 @@ class TAMForecaster(Forecaster):
                 TokenToMap(cfg.d_model, cfg.embed_channels, feature_size))
         else:
             self.motion = ConcatenatedFeatures(c, context, cfg.embed_channels)
-        self.decoder = ForecastDecoder(c + cfg.embed_channels, self.encoder.channels[0], cfg.decoder_channels,
-                                       variant.scales)
+        self.kit_decoder = cfg.decoder == "monodepth2"
+        if self.kit_decoder:   # the present frame's whole pyramid, the motion map joining its last level
+            self.decoder = DepthDecoder([*self.encoder.channels[:-1], c + cfg.embed_channels], cfg.decoder_channels,
+                                        scales=variant.scales, reductions=self.encoder.reductions)
+            if cfg.decoder_weights is not None:
+                load_decoder(self.decoder, cfg.decoder_weights)
+        else:
+            if cfg.decoder_weights is not None:
+                raise ValueError("ch5.model.decoder_weights: the thesis's transposed decoder has no trained "
+                                 "counterpart to start from; set decoder: monodepth2 or decoder_weights: null")
+            self.decoder = ForecastDecoder(c + cfg.embed_channels, self.encoder.channels[0], cfg.decoder_channels,
+                                           variant.scales)
         self.shared_encoder = variant.shared_encoder
         self.pose = (SharedFeaturePose(c, context, cfg.pose_width) if variant.shared_encoder
                      else ContextPoseNet(cfg.pose_encoder, context, cfg.pose_weights, cfg.pose_width))
@@ -79,8 +91,12 @@ class TAMForecaster(Forecaster):
         self._check(context)
         b, k = context.shape[:2]
         features = [f.view(b, k, *f.shape[1:]) for f in self.encoder(context.flatten(0, 1))]
-        last, first = features[-1], features[0]
-        disps = self.decoder(torch.cat([last[:, -1], self.motion(last)], dim=1), first[:, -1])
+        last = features[-1]
+        bottleneck = torch.cat([last[:, -1], self.motion(last)], dim=1)
+        if self.kit_decoder:
+            disps = self.decoder([f[:, -1] for f in features[:-1]] + [bottleneck])
+        else:
+            disps = self.decoder(bottleneck, features[0][:, -1])
         pose = self.pose(last) if self.shared_encoder else self.pose(context)
         return disps, pose
 
@@ -94,6 +110,8 @@ class ForecastMonodepth2(Forecaster):
         self.encoder = Encoder(cfg.encoder, in_chans=3 * context, weights=cfg.encoder_weights)
         self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels, scales=variant.scales,
                                     reductions=self.encoder.reductions)
+        if cfg.decoder_weights is not None:
+            load_decoder(self.decoder, cfg.decoder_weights)
         self.pose = ContextPoseNet(cfg.pose_encoder, context, cfg.pose_weights, cfg.pose_width)
 
     def forward(self, context: torch.Tensor) -> tuple[list[torch.Tensor], Pose]:

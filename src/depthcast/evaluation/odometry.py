@@ -9,8 +9,9 @@ has the forecaster's whole context), the non-forecasting network from the frame 
 the community's protocol exactly.
 
 Besides the ATE, the direction of each predicted step's translation is compared with the true
-one (cosine; 1 = the forecast moves the camera the right way): the issue's check that a
-forecaster learned the ego-motion, not a scale-free constant.
+one (cosine; 1 = the forecast moves the camera the right way): the check that a forecaster
+learned the ego-motion. The ATE cannot make it: its least-squares scale may be negative, so a
+trajectory driven backwards aligns as well as the true one (tests/test_ch5.py).
 
 Writes ``results/ch5/pose/<name>.json`` (``sequences`` → ``{ate_mean, ate_std, n_snippets}``,
 ``translation_cosine``, ``_meta``) and ``results/ch5/per_image/pose_<name>_ate.csv`` (one row

@@ -102,10 +102,15 @@ def _train(params: Params, model: nn.Module, objective_: Objective, dataset: Sni
 
 
 # ------------------------------------------------------------------------------ depth forecasting
+#: the ``ch5.model`` keys naming the files a forecaster starts from
+WEIGHT_KEYS = ("encoder_weights", "pose_weights", "decoder_weights")
+
+
 def build_model(params: Params, variant: Ch5VariantConfig, weights: bool = True) -> Forecaster:
-    """The variant's forecaster at the network input size; ``weights=False``: every encoder from scratch."""
+    """The variant's forecaster at the network input size; ``weights=False``: every part from scratch
+    (tab:pose's models, and before loading trained weights)."""
     cfg = params.ch5
-    net = cfg.model if weights else cfg.model.model_copy(update={"encoder_weights": None, "pose_weights": None})
+    net = cfg.model if weights else cfg.model.model_copy(update=dict.fromkeys(WEIGHT_KEYS))
     return build_forecaster(net, variant, cfg.context, (params.data.height, params.data.width))
 
 

@@ -158,6 +158,31 @@ def load_tiled(encoder: Encoder, path) -> None:
     encoder.net.load_state_dict(state)
 
 
+def load_decoder(decoder: nn.Module, path, prefix: str = "decoder.") -> None:
+    """Start ``decoder`` from the ``prefix`` tensors of a trained model's weights file (e.g. the
+    chapter-4 Monodepth2-style baseline's ``decoder.*``). Heads the file has and ``decoder`` has not
+    (fewer scales) are left out; a layer with more input channels than the file's (the forecaster's
+    bottleneck, which also takes the TAM's map) gets the file's kernels on the first channels and
+    zeros on the others, so that the new input starts without effect."""
+    given = {k[len(prefix):]: v for k, v in read_state_dict(path).items() if k.startswith(prefix)}
+    if not given:
+        raise EncoderError(f"{path}: no {prefix}* tensors (not a Monodepth2-style model's weights?)")
+    state = {}
+    for key, mine in decoder.state_dict().items():
+        if key not in given:
+            raise EncoderError(f"{path}: tensor {prefix}{key} is missing (is it a decoder of the same channels?)")
+        value = given[key]
+        if value.shape != mine.shape and value.ndim == 4 and value.shape[1] < mine.shape[1] \
+                and (value.shape[0], *value.shape[2:]) == (mine.shape[0], *mine.shape[2:]):
+            value = torch.cat([value, value.new_zeros(value.shape[0], mine.shape[1] - value.shape[1],
+                                                      *value.shape[2:])], dim=1)
+        if value.shape != mine.shape:
+            raise EncoderError(f"{path}: {prefix}{key} has shape {tuple(value.shape)}, the decoder needs "
+                               f"{tuple(mine.shape)}")
+        state[key] = value
+    decoder.load_state_dict(state)
+
+
 class ContextPoseNet(nn.Module):
     """The forecasting pose network (thesis: a ResNet feature extractor + Monodepth2's pose decoder
     on the context frames only): the ``frames`` context images stacked on the channels.
