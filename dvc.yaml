@@ -212,6 +212,7 @@ stages:
       - results/ch5/per_image/ablation_d.csv
       - results/ch5/per_image/pose_ours_ate.csv
       - results/ch5/per_image/pose_monodepth2_ate.csv
+      - results/ch5/per_image/pose_mean_odometry_ate.csv
     outs:
       - results/claims.json:
           cache: false

@@ -171,3 +171,23 @@ def test_all_of_needs_every_part():
     assert all_of([maybe, no]).verdict == "not reproduced"
     assert all_of([yes, missing]).verdict == "not measured yet"
     assert all_of([yes, no]).files == ("x.csv", "y.csv")
+
+
+def test_c5_4_is_inconclusive_when_the_pose_network_does_not_beat_mean_odometry(tmp_path):
+    from depthcast.claims.registry import REGISTRY
+
+    rng = np.random.default_rng(0)
+    items = [f"09 {i:06d}" for i in range(60)]
+    (tmp_path / "ch5/per_image").mkdir(parents=True)
+
+    def write(name, values):
+        pd.DataFrame({"item": items, "ate": values}).to_csv(tmp_path / f"ch5/per_image/pose_{name}_ate.csv", index=False)
+
+    good = rng.uniform(0.01, 0.02, 60)
+    write("ours", good * 1.02)
+    write("monodepth2", good)
+    write("mean_odometry", good * 3)      # the pose network works: "close" is a real verdict
+    assert REGISTRY["C5.4"].evaluate(tmp_path).verdict == "reproduced"
+    write("mean_odometry", good / 3)      # both networks far worse than the mean step
+    result = REGISTRY["C5.4"].evaluate(tmp_path)
+    assert result.verdict == "inconclusive" and "does not beat mean odometry" in result.detail

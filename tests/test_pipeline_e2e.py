@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 
 def _run(cmd, cwd, env, timeout=480):
@@ -55,7 +55,8 @@ def smoke_repo(tmp_path_factory):
     _run(["git", "init", "-q"], repo, env)
     _run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], repo, env)
     dvc = [sys.executable, "-m", "dvc"]
-    _run([*dvc, "repro"], repo, env, timeout=1080)
+    # hang guard: the smoke `dvc repro` took about 8 minutes before chapter 5 (ca. 30 stages) joined it
+    _run([*dvc, "repro"], repo, env, timeout=3000)
     return repo, env, dvc
 
 

@@ -155,8 +155,19 @@ def _c5_3(root: Path) -> ClaimResult:
 
 @claim("C5.4", "ch5", "Forecast ego-motion ATE is close to a non-forecasting pose network's.")
 def _c5_4(root: Path) -> ClaimResult:
-    return equivalent(root, per_image("ch5", "pose_monodepth2_ate"), per_image("ch5", "pose_ours_ate"), "ate", 0.2,
-                      extra="(close = within ±20 % of the pose network's mean ATE)")
+    close = equivalent(root, per_image("ch5", "pose_monodepth2_ate"), per_image("ch5", "pose_ours_ate"), "ate", 0.2,
+                       extra="(close = within ±20 % of the pose network's mean ATE)")
+    # "close to a pose network" says something only of a pose network that found the motion: one
+    # that does not beat the mean odometry step makes the comparison uninformative
+    works = paired_improvement(root, per_image("ch5", "pose_mean_odometry_ate"), per_image("ch5", "pose_monodepth2_ate"),
+                               ["ate"], subset=None, extra="(the pose network against mean odometry)")
+    if close.verdict == "not measured yet" or works.verdict == "not measured yet":
+        return all_of([close, works])
+    if works.verdict != "reproduced":
+        return ClaimResult("inconclusive", close.effect, close.interval,
+                           f"{close.detail} | but the pose network does not beat mean odometry: {works.detail}",
+                           tuple(dict.fromkeys(close.files + works.files)))
+    return close
 
 
 @claim("C5.5", "ch5", "At 0.5 s the forecaster improves AbsRel over ForecastMonodepth2 most at short and mid range "
