@@ -187,20 +187,15 @@ def leaves(d, path=()):
         yield path, d
 
 
-ch5_params = params.model_dump().get("ch5")
-ch5_leaves = list(leaves(ch5_params)) if isinstance(ch5_params, dict) else []
+ch5_leaves = list(leaves(params.ch5.model_dump()))
 ENCODERS = sorted({v for p, v in ch5_leaves if p and p[-1] in ("encoder", "pose_encoder") and isinstance(v, str)})
 INITS = sorted({v for p, v in ch5_leaves if isinstance(v, str) and v.endswith(".safetensors")})
 STEPS_PARAMS = sorted({v for p, v in ch5_leaves if p and p[-1] == "max_steps" and isinstance(v, int)})
 train_times = {p.parent.name: json.loads(p.read_text()) for p in sorted((RUNS / CHAPTER).glob("*/train_time.json"))}
 STEPS_RUN = sorted({int(t["steps"]) for t in train_times.values() if isinstance(t.get("steps"), (int, float))})
 W_IN, H_IN = params.data.width, params.data.height
-if ch5_params is None:
-    ENC_TEXT = ("ResNet-18 encoders started from the chapter-4 baseline's trained encoders (the cpu preset's "
-                "design; params.yaml has no ch5 section to confirm it)")
-else:
-    ENC_TEXT = (f"{'/'.join(ENCODERS) + ' encoders' if ENCODERS else 'encoders'} "
-                + (f"started from {', '.join(INITS)}" if INITS else "(no initial weights named in params ch5)"))
+ENC_TEXT = (f"{'/'.join(ENCODERS) + ' encoders' if ENCODERS else 'encoders'} "
+            + (f"started from {', '.join(INITS)}" if INITS else "(no initial weights named in params ch5)"))
 
 
 def span(values) -> str:
@@ -440,8 +435,8 @@ display(Markdown("\n".join(lines)))
 # check the ATE, which rescales each snippet, cannot make.
 
 # %%
-pose_horizon = ((ch5_params or {}).get("pose") or {}).get("horizon")  # frames at 10 Hz
-POSE = {"ours": ("Ours (forecast pose)", f"{pose_horizon / 10:g}s" if pose_horizon else "0.5s"),
+pose_horizon = params.ch5.pose.horizon  # frames at 10 Hz
+POSE = {"ours": ("Ours (forecast pose)", f"{pose_horizon / 10:g}s"),
         "monodepth2": ("Monodepth2-style pose network", "-"), "mean_odometry": ("Mean odometry", "-")}
 SEQS = ("09", "10")
 pose_missing_from = len(missing)
