@@ -213,6 +213,10 @@ stages:
       - results/ch5/per_image/pose_ours_ate.csv
       - results/ch5/per_image/pose_monodepth2_ate.csv
       - results/ch5/per_image/pose_mean_odometry_ate.csv
+      # chapter 6 (C6.1-C6.5; C6.4's generalisation study is not built)
+      - results/ch4/per_image/manydepth.csv
+      - results/ch4/per_image/ours.csv
+      - results/ch6/per_image
     outs:
       - results/claims.json:
           cache: false
@@ -1122,6 +1126,129 @@ stages:
       - results/ch5/tables:
           cache: false
       - results/ch5/figures:
+          cache: false
+
+  # Chapter 6, STDepthFormer (depthcast.experiments.ch6): each entry of ch6.variants (the full model,
+  # E1 unshared / E2 variational state predictor, E3 stereo-trained, the inference-only model) is
+  # trained on the ch6 snippets (t-3 .. t+6) and its scored states evaluated against the GT of t+tgt.
+  train_ch6:
+    foreach: ${ch6.variants}
+    do:
+      cmd: python -m depthcast train ch6 ${key}
+      deps:
+        - src/depthcast/experiments/ch6.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/stdepth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/geometry
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/models/stdepthformer.py
+        - src/depthcast/training
+        - data/synth/kitti
+        # the trained baseline's pose encoder: the triplet pose network starts from it (cpu / smoke)
+        - runs/ch4/monodepth2/pose_encoder.safetensors
+      params:
+        - seed
+        - data.kitti_root
+        - data.height
+        - data.width
+        - ch6.context
+        - ch6.model
+        - ch6.loss
+        - ch6.train
+        - ch6.precision
+        - ch6.threads
+        - ch6.lr_decay_at
+        - ch6.augment
+        - ch6.automask_warmup
+        - ch6.variants.${key}
+      outs:
+        - runs/ch6/${key}
+
+  evaluate_ch6:
+    foreach: ${ch6.variants}
+    do:
+      cmd: python -m depthcast ch6-evaluate ${key}
+      deps:
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - data/synth/kitti
+        - src/depthcast/experiments/ch6.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/stdepth.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/models/stdepthformer.py
+        - src/depthcast/geometry
+        - runs/ch6/${key}
+      params:
+        - seed
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval
+        - ch6.context
+        - ch6.model
+        - ch6.threads
+        - ch6.vae_samples
+        - ch6.variants.${key}
+      outs:
+        - results/ch6/metrics/${key}:
+            cache: false
+        - results/ch6/per_image/${key}:
+            cache: false
+        - results/ch6/samples/${key}:
+            cache: false
+
+  notebook_ch6:
+    cmd: python -m depthcast notebook ch6
+    deps:
+      - notebooks/ch6.py
+      - data/reference/ch6
+      - results/ch6/metrics
+      - results/ch6/per_image
+      - results/ch6/samples
+      - results/ch5/metrics/ours_500ms.json               # tab:results-1's t+5 rows beside ours
+      - results/ch5/metrics/forecast_monodepth2_500ms.json
+      - results/ch5/per_image/ours_500ms.csv
+      - results/ch5/per_image/forecast_monodepth2_500ms.csv
+      - results/ch5/samples/ours_500ms.npz
+      - results/ch4/metrics/manydepth.json                # tab:stdepth_staticVSdynamic's chapter-4 rows
+      - results/ch4/metrics/ours.json
+      - results/ch4/per_image/manydepth.csv
+      - results/ch4/per_image/ours.csv
+      - runs/ch6                                          # training times
+      - src/depthcast/report
+      - src/depthcast/claims/bootstrap.py
+      - src/depthcast/metrics/depth.py
+    params:
+      - data.height
+      - data.width
+      - ch6
+    outs:
+      - results/ch6/ch6.ipynb:
+          cache: false
+      - results/ch6/ch6.html:
+          cache: false
+      - results/ch6/tables:
+          cache: false
+      - results/ch6/figures:
           cache: false
 
   # Chapter 3, "Improving generalization using cGANs": the day→night adapter

@@ -536,6 +536,119 @@ ch5:
       num_workers: 0
       device: cpu
       deterministic: true
+ch6:
+  context: 4
+  model:
+    backbone: swin_tiny_patch4_window7_224
+    backbone_weights: null
+    embed_dim: 32
+    depths:
+    - 1
+    - 1
+    - 2
+    - 1
+    heads:
+    - 1
+    - 2
+    - 4
+    - 8
+    window: 4
+    st_embed: 32
+    st_depth: 2
+    st_heads:
+    - 1
+    - 2
+    - 4
+    - 8
+    st_window: 2
+    decoder_channels:
+    - 16
+    - 32
+    - 64
+    - 128
+    - 256
+    pose_encoder: resnet18
+    pose_weights: runs/ch4/monodepth2/pose_encoder.safetensors
+    pose_width: 256
+    kl_weight: 0.001
+    min_depth: 0.1
+    max_depth: 100.0
+    eval_min_depth: 0.5
+  loss:
+    ssim_alpha: 0.15
+    smoothness: 0.001
+    scales: 4
+    min_reprojection: true
+    automask: true
+    upsample: true
+  train:
+    batch_size: 4
+    lr: 0.0002
+    weight_decay: 0.0
+    max_steps: 150
+    checkpoint_every: 50
+    log_every: 10
+    num_workers: 0
+    device: cpu
+    deterministic: true
+  precision: fp32
+  threads: 2
+  lr_decay_at: 0.75
+  augment: true
+  automask_warmup: 30
+  vae_samples: 4
+  variants:
+    ours:
+      targets:
+      - 0
+      - 1
+      - 3
+      - 5
+      state_predictor: shared
+      stereo: false
+      scored:
+      - 0
+      - 1
+      - 3
+      - 5
+    e1_unshared:
+      targets:
+      - 0
+      - 1
+      - 3
+      - 5
+      state_predictor: unshared
+      stereo: false
+      scored:
+      - 5
+    e2_vae:
+      targets:
+      - 0
+      - 1
+      - 3
+      - 5
+      state_predictor: vae
+      stereo: false
+      scored:
+      - 5
+    e3_stereo:
+      targets:
+      - 0
+      - 1
+      - 3
+      - 5
+      state_predictor: shared
+      stereo: true
+      scored:
+      - 0
+      - 5
+    inference_only:
+      targets:
+      - 0
+      state_predictor: shared
+      stereo: false
+      scored:
+      - 0
 bench:
   repeats: 5
   n_images: 8

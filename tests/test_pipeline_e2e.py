@@ -133,6 +133,20 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert "measured here" in table and "thesis (reported)" in table
     assert '"image/png"' in (repo / "results/ch5/ch5.ipynb").read_text()
     assert all(ledger[f"C5.{i}"]["verdict"] != "not measured yet" for i in range(1, 6))
+    # chapter 6: every variant's scored states against the GT of t+n, the stereo variant metric, E2's
+    # spread, the tables beside the thesis, C6.1-C6.3 and C6.5 measured (C6.4's study is not built)
+    for variant, targets in (("ours", (0, 1, 3, 5)), ("e1_unshared", (5,)), ("e2_vae", (5,)), ("e3_stereo", (0, 5)),
+                             ("inference_only", (0,))):
+        for n in targets:
+            result = json.loads((repo / f"results/ch6/metrics/{variant}/t{n}.json").read_text())
+            assert result["_meta"].get("target_offset", 0) == n and result["all"]["abs_rel"] > 0, (variant, n)
+            assert result["_meta"]["protocol"]["median_scaling"] == (variant != "e3_stereo"), (variant, n)
+    assert json.loads((repo / "results/ch6/metrics/e2_vae/vae_spread.json").read_text())["samples"] >= 2
+    for tab in ("tab_results-1", "tab_stdepth_staticVSdynamic"):
+        md = (repo / "results/ch6/tables" / f"{tab}.md").read_text()
+        assert "measured here" in md and "thesis (reported)" in md, tab
+    assert '"image/png"' in (repo / "results/ch6/ch6.ipynb").read_text()
+    assert all(ledger[f"C6.{i}"]["verdict"] != "not measured yet" for i in (1, 2, 3, 5))
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

@@ -143,6 +143,16 @@ def _ch5_diagnose(args) -> int:
     return 0
 
 
+def _ch6_evaluate(args) -> int:
+    from depthcast.evaluation.depth import output_paths
+    from depthcast.experiments import ch6
+
+    for target, result in ch6.evaluate_variant(load_params(args.params), args.model).items():
+        print(f"ch6/{args.model}: D(t+{target}) AbsRel {result['all']['abs_rel']:.4f} "
+              f"({result['_meta']['n_images']} images); wrote {output_paths('ch6', f'{args.model}/t{target}')['metrics']}")
+    return 0
+
+
 def _pretrain(args) -> int:
     from depthcast.experiments import pretrain
 
@@ -239,9 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="results/claims.json")
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
-    p.add_argument("chapter", choices=["ch4", "ch4_instance", "ch5"],
+    p.add_argument("chapter", choices=["ch4", "ch4_instance", "ch5", "ch6"],
                    help="ch4: the Monodepth2-style baseline; ch4_instance: ours, A1-A6, insta_dm, manydepth; "
-                        "ch5: a key of ch5.variants")
+                        "ch5: a key of ch5.variants; ch6: a key of ch6.variants")
     p.add_argument("model")
     p = command("ch5-pose", _ch5_pose, "stage: train a tab:pose model on odometry 00-08 into runs/ch5/pose_MODEL, "
                 "or score one on 09/10 into results/ch5/pose/MODEL.json")
@@ -250,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("ch5-diagnose", _ch5_diagnose, "stage: does a chapter-5 forecaster forecast? (still context, "
                 "scored at t, forecast pose direction) into results/ch5/diagnosis/MODEL.json")
     p.add_argument("model", help="a key of ch5.variants")
+    p = command("ch6-evaluate", _ch6_evaluate, "stage: score each of the scored states of a chapter-6 variant into "
+                "results/ch6/{metrics,per_image,samples}/MODEL/tTGT.* (E2 also vae_spread.json)")
+    p.add_argument("model", help="a key of ch6.variants")
     command("ch4-segmenter", _ch4_segmenter, "stage: train and score chapter 4's instance segmenter (Mask R-CNN)")
     p = command("ch4-object-poses", _ch4_object_poses, "stage: score a chapter-4 model's object motions against "
                 "the renderer's into results/ch4/object_poses/MODEL.*")

@@ -355,6 +355,94 @@ class Ch5Config(Section):
         return self
 
 
+class Ch6NetConfig(Section):
+    """STDepthFormer's networks (``depthcast.models.stdepthformer``; thesis ch6 "Architecture")."""
+
+    backbone: str                      # timm Swin architecture (thesis: Swin-T)
+    backbone_weights: str | None       # local weights file of that architecture; null = from scratch
+    embed_dim: PositiveInt             # the backbone's patch embedding (Swin-T 96)
+    depths: Annotated[list[PositiveInt], Field(min_length=4, max_length=4)]   # Swin-T [2, 2, 6, 2]
+    heads: Annotated[list[PositiveInt], Field(min_length=4, max_length=4)]    # Swin-T [3, 6, 12, 24]
+    window: PositiveInt                # the backbone's attention window (Swin-T 7)
+    st_embed: PositiveInt              # ST-block and state-predictor embedding (thesis 96)
+    st_depth: PositiveInt              # Swin blocks in each (thesis 2)
+    st_heads: Annotated[list[PositiveInt], Field(min_length=4, max_length=4)]  # high to low resolution (thesis [3, 6, 12, 24])
+    st_window: Annotated[int, Field(ge=2, multiple_of=2)]   # w: windows of w x w patches (x k frames in the ST-block)
+    decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]   # strides 1 .. 16
+    pose_encoder: str
+    pose_weights: str | None           # a frame-pair pose encoder's weights, spread over the triplet
+    pose_width: PositiveInt
+    kl_weight: NonNegativeFloat        # E2: weight of the latent's KL divergence in the loss
+    min_depth: PositiveFloat           # D = 1 / (a sigma + b) in [min_depth, max_depth] for training (thesis 0.1 .. 100)
+    max_depth: PositiveFloat
+    eval_min_depth: PositiveFloat      # ... and in [eval_min_depth, max_depth] at evaluation (thesis 0.5)
+
+    _range = model_validator(mode="after")(lambda self: _depth_range_ordered(self))
+
+    @model_validator(mode="after")
+    def _heads_divide(self) -> "Ch6NetConfig":
+        for i, h in enumerate(self.heads):
+            if (self.embed_dim * 2 ** i) % h:
+                raise ValueError(f"heads[{i}] ({h}) must divide the backbone's stage-{i} width {self.embed_dim * 2 ** i}")
+        bad = [h for h in self.st_heads if self.st_embed % h]
+        if bad:
+            raise ValueError(f"st_heads {bad} do not divide st_embed ({self.st_embed})")
+        if not self.min_depth <= self.eval_min_depth < self.max_depth:
+            raise ValueError("eval_min_depth must lie in [min_depth, max_depth)")
+        return self
+
+
+class Ch6VariantConfig(Section):
+    """One trained STDepthFormer: the full model, an ablation of fig:ablations-chap6 or the
+    inference-only model of fig:generalization_study.
+
+    ``targets``: the depth states output (thesis {0, 1, 3, 5}; the inference-only model [0]);
+    ``state_predictor``: ``shared`` (thesis), ``unshared`` (E1), ``vae`` (E2); ``stereo`` (E3):
+    each target warped from the rig's other camera with the known extrinsics, no pose network.
+    """
+
+    targets: Annotated[list[NonNegativeInt], Field(min_length=1)]
+    state_predictor: Literal["shared", "unshared", "vae"]
+    stereo: bool
+    scored: Annotated[list[NonNegativeInt], Field(min_length=1)]   # the targets evaluated on the test split
+
+    @field_validator("targets", "scored")
+    @classmethod
+    def _increasing(cls, v: list[int]) -> list[int]:
+        if v != sorted(set(v)):
+            raise ValueError(f"must be increasing without repeats, got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _scored_are_targets(self) -> "Ch6VariantConfig":
+        if not set(self.scored) <= set(self.targets):
+            raise ValueError(f"scored {self.scored} must be among the targets {self.targets}")
+        return self
+
+
+class Ch6Config(Section):
+    """Chapter 6: STDepthFormer, video-to-video depth (experiments/ch6.py)."""
+
+    context: PositiveInt                 # k context frames t-(k-1) .. t (thesis 4)
+    model: Ch6NetConfig
+    loss: ObjectiveConfig
+    train: TrainConfig
+    precision: Literal["fp32", "bf16"]
+    threads: PositiveInt
+    lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1 (1 = never)
+    augment: bool                        # flip p = 0.5 + colour jitter p = 1, the same on every frame
+    automask_warmup: NonNegativeInt
+    vae_samples: Annotated[int, Field(ge=2)]   # E2: samples per test image to measure whether hypotheses differ
+    # each key names its result files and its stages' params (ch6.variants.KEY): no dots in it
+    variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch6VariantConfig]
+
+    @model_validator(mode="after")
+    def _has_variants(self) -> "Ch6Config":
+        if not self.variants:
+            raise ValueError("variants must name at least one model")
+        return self
+
+
 class Ch3SegmenterConfig(Section):
     """The segmentation model M of chapter 3 (DeepLabV3+, ``depthcast.models.segmentation``)."""
 
@@ -576,6 +664,7 @@ class Params(Section):
     pretrain: PretrainConfig
     ch4: Ch4Config
     ch5: Ch5Config
+    ch6: Ch6Config
     bench: BenchConfig
 
 
@@ -764,6 +853,47 @@ def _ch5(name: str) -> dict:
                           train=pose_train))
 
 
+def _ch6_variants() -> dict:
+    """tab:results-1's model, fig:ablations-chap6's E1-E3 and the inference-only model."""
+    # scored: every step for tab:results-1; the ablations at t+5 (fig:ablations-chap6, forecasting),
+    # the stereo variant also at t (tab:stdepth_staticVSdynamic)
+    ours = dict(targets=[0, 1, 3, 5], state_predictor="shared", stereo=False, scored=[0, 1, 3, 5])
+    return {"ours": ours, "e1_unshared": dict(ours, state_predictor="unshared", scored=[5]),
+            "e2_vae": dict(ours, state_predictor="vae", scored=[5]), "e3_stereo": dict(ours, stereo=True, scored=[0, 5]),
+            "inference_only": dict(ours, targets=[0], scored=[0])}
+
+
+def _ch6(name: str) -> dict:
+    """Chapter 6. paper: the thesis (Swin-T, ST-block and state predictor of embedding 96, depth 2,
+    heads [3, 6, 12, 24]; 6 epochs of batch 4, Adam 1e-4). cpu / smoke: the same structure, a
+    narrower and shallower Swin from scratch; the pose network starts from the chapter-4
+    baseline's pose encoder (its pair kernels spread over the triplet)."""
+    def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
+        return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
+                    log_every=log, num_workers=workers, device=device, deterministic=det)
+
+    common = dict(min_depth=0.1, max_depth=100.0, eval_min_depth=0.5, kl_weight=1e-3)
+    if name == "paper":
+        net = dict(common, backbone="swin_tiny_patch4_window7_224", backbone_weights=None, embed_dim=96,
+                   depths=[2, 2, 6, 2], heads=[3, 6, 12, 24], window=7, st_embed=96, st_depth=2,
+                   st_heads=[3, 6, 12, 24], st_window=8, decoder_channels=[16, 32, 64, 128, 256],
+                   pose_encoder="resnet18", pose_weights=None, pose_width=256)
+        return dict(context=4, model=net, loss=_OBJECTIVE, train=train(4, 1e-4, 6 * 39_810 // 4, 5000, 100, 8,
+                                                                      "auto", False),
+                    precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup=0, vae_samples=8,
+                    variants=_ch6_variants())
+    smoke = name == "smoke"
+    net = dict(common, backbone="swin_tiny_patch4_window7_224", backbone_weights=None, embed_dim=16 if smoke else 32,
+               depths=[1, 1, 1, 1] if smoke else [1, 1, 2, 1], heads=[1, 2, 4, 8], window=4,
+               st_embed=16 if smoke else 32, st_depth=1 if smoke else 2, st_heads=[1, 2, 4, 8], st_window=2,
+               decoder_channels=[16, 32, 64, 128, 256], pose_encoder="resnet18", pose_weights=TRUNK_POSE_WEIGHTS,
+               pose_width=64 if smoke else 256)
+    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 150, 50, 10), 30)
+    return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
+                lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
+                variants=_ch6_variants())
+
+
 _EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,
                    samples=4)
 _BACKGROUND = dict(example_height=375, example_width=1242, lidar_density=0.05, seed=0)
@@ -864,7 +994,7 @@ def preset(name: str) -> Params:
     if name not in PRESETS:
         raise ConfigError(f"preset: unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     common = dict(preset=name, seed=0, eval=_EVAL_KITTI, background=_BACKGROUND, pretrain=_pretrain(name),
-                  ch4=_ch4(name), ch5=_ch5(name))
+                  ch4=_ch4(name), ch5=_ch5(name), ch6=_ch6(name))
     if name == "smoke":
         cfg = dict(
             common,
