@@ -560,7 +560,7 @@ ch6:
     - 2
     - 4
     - 8
-    st_window: 2
+    st_window: 4
     decoder_channels:
     - 16
     - 32
@@ -585,9 +585,9 @@ ch6:
     batch_size: 4
     lr: 0.0002
     weight_decay: 0.0
-    max_steps: 150
-    checkpoint_every: 50
-    log_every: 10
+    max_steps: 60
+    checkpoint_every: 30
+    log_every: 5
     num_workers: 0
     device: cpu
     deterministic: true
@@ -595,7 +595,7 @@ ch6:
   threads: 2
   lr_decay_at: 0.75
   augment: true
-  automask_warmup: 30
+  automask_warmup: 20
   vae_samples: 4
   variants:
     ours:

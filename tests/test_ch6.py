@@ -229,6 +229,23 @@ def test_bad_chapter_6_parameters_are_refused_with_the_key():
         validate(raw)
 
 
+def test_a_frame_pair_pose_encoder_starts_the_triplet_network_as_the_mean_of_its_two_pairs(tmp_path):
+    from safetensors.torch import save_file
+
+    from depthcast.models.encoders import Encoder
+    from depthcast.models.stdepthformer import TripletPoseNet
+
+    torch.manual_seed(0)
+    pair = Encoder("resnet18", in_chans=6)
+    save_file({k: v.contiguous() for k, v in pair.net.state_dict().items()}, tmp_path / "pose.safetensors")
+    net = TripletPoseNet("resnet18", tmp_path / "pose.safetensors", width=16)
+    w, w_pair = net.encoder.net.conv1.weight, pair.net.conv1.weight
+    a, b = w_pair[:, :3], w_pair[:, 3:]
+    torch.testing.assert_close(w, torch.cat([a / 2, (a + b) / 2, b / 2], dim=1))
+    torch.testing.assert_close(w.sum(dim=1), w_pair.sum(dim=1))   # a constant input: the same response
+    torch.testing.assert_close(net.encoder.net.layer4[1].conv2.weight, pair.net.layer4[1].conv2.weight)
+
+
 # ------------------------------------------------------------------------------- the paper network
 def test_the_paper_network_builds_and_trains_one_step_at_192x640():
     """Swin-T, ST-block and state predictor of the thesis at its input size: a forward and backward

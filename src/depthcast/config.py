@@ -885,10 +885,13 @@ def _ch6(name: str) -> dict:
     smoke = name == "smoke"
     net = dict(common, backbone="swin_tiny_patch4_window7_224", backbone_weights=None, embed_dim=16 if smoke else 32,
                depths=[1, 1, 1, 1] if smoke else [1, 1, 2, 1], heads=[1, 2, 4, 8], window=4,
-               st_embed=16 if smoke else 32, st_depth=1 if smoke else 2, st_heads=[1, 2, 4, 8], st_window=2,
+               st_embed=16 if smoke else 32, st_depth=1 if smoke else 2, st_heads=[1, 2, 4, 8],
+               st_window=2 if smoke else 4,
                decoder_channels=[16, 32, 64, 128, 256], pose_encoder="resnet18", pose_weights=TRUNK_POSE_WEIGHTS,
                pose_width=64 if smoke else 256)
-    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 150, 50, 10), 30)
+    # cpu: 60 steps of batch 4 (~1.9 s a step for the full model on two threads) keep the chapter's five
+    # trainings and its evaluations near the 13-minute budget; the first third without the auto-mask
+    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 60, 30, 5), 20)
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
                 variants=_ch6_variants())

@@ -61,10 +61,9 @@ class STDepthFormer(nn.Module):
         present = [block(f) for block, f in zip(self.aggregate, features)]
         states = self.rollout(present)
         # stage 4: one decoder for every state, the states stacked on the batch
-        b, n = context.shape[0], len(self.targets)
+        b = context.shape[0]
         disps = self.decoder([torch.cat([states[t][s] for t in self.targets]) for s in range(len(present))])
-        return {t: [d[i * b:(i + 1) * b] for d in disps] for i, t in enumerate(self.targets)} if n > 1 \
-            else {self.targets[0]: disps}
+        return {t: [d[i * b:(i + 1) * b] for d in disps] for i, t in enumerate(self.targets)}
 
 
 @register_loss(STDepthFormer)

@@ -12,7 +12,9 @@ The depth network maps the ``k`` context frames ``I_{t-k+1..t}`` to the depth st
    (fig:temporal-block), one per scale, shared by every step (E1: one per step, E2: a Gaussian
    latent, :class:`VariationalStatePredictor`), rolled out by :class:`StateRollout`;
 4. **a depth decoder shared by all states** — the kit's :class:`~depthcast.models.depth_decoder.DepthDecoder`
-   with skips from the multi-scale state features.
+   (Monodepth2's, which the thesis names as the model: 3x3 convolutions with ELU and x2 nearest
+   upsampling where its text says transposed convolutions with ReLU) with skips from the
+   multi-scale state features.
 
 :class:`TripletPoseNet` is the training-only pose network: the triplet ``(tgt-1, tgt, tgt+1)``
 in, ``^{tgt-1}T_{tgt}`` and ``^{tgt+1}T_{tgt}`` out (thesis "The pose network").
@@ -32,8 +34,8 @@ import torch
 from timm.models.swin_transformer import SwinTransformerBlock
 from torch import nn
 
-from depthcast.models.encoders import Encoder
-from depthcast.models.forecaster import load_tiled, pose_decoder, pose_from_map
+from depthcast.models.encoders import Encoder, EncoderError, read_state_dict
+from depthcast.models.forecaster import pose_decoder, pose_from_map
 
 
 class SwinLayers(nn.Module):
@@ -207,18 +209,38 @@ class StateRollout(nn.Module):
         return torch.stack(kls).mean() if kls else None
 
 
+def load_pair_as_triplet(encoder: Encoder, path) -> None:
+    """Start a triplet encoder (9 input channels) from a frame-pair pose encoder's file (6): the first
+    convolution's kernels ``[W_a, W_b]`` become ``[W_a / 2, (W_a + W_b) / 2, W_b / 2]``, the mean of the
+    pair network's responses to ``(tgt-1, tgt)`` and ``(tgt, tgt+1)`` (a constant input keeps its
+    response); every other tensor is copied as it is."""
+    given = read_state_dict(path)
+    state = {}
+    for key, mine in encoder.net.state_dict().items():
+        if key not in given:
+            raise EncoderError(f"{path}: tensor {key!r} of the encoder is missing (same architecture?)")
+        value = given[key]
+        if value.ndim == 4 and value.shape[1] == 6 and mine.shape[1] == 9 \
+                and (value.shape[0], *value.shape[2:]) == (mine.shape[0], *mine.shape[2:]):
+            a, b = value[:, :3], value[:, 3:]
+            value = torch.cat([a / 2, (a + b) / 2, b / 2], dim=1)
+        if value.shape != mine.shape:
+            raise EncoderError(f"{path}: {key} has shape {tuple(value.shape)}, the encoder needs {tuple(mine.shape)}")
+        state[key] = value
+    encoder.net.load_state_dict(state)
+
+
 class TripletPoseNet(nn.Module):
     """Monodepth2's pose network on a triplet: ``(I_{tgt-1}, I_tgt, I_{tgt+1})`` stacked on the
     channels -> ``(axis_angle, translation)`` ``(B, 2, 3)`` each: the motions ``^{tgt}T_{tgt-1}``
     and ``^{tgt+1}T_{tgt}`` (earlier camera into the later, as the kit's pair network gives them).
-    ``weights``: a local encoder file; a frame-pair pose encoder's kernels are spread over the three
-    frames (:func:`~depthcast.models.forecaster.load_tiled`)."""
+    ``weights``: a local frame-pair pose encoder's file (:func:`load_pair_as_triplet`)."""
 
     def __init__(self, encoder: str, weights=None, width: int = 256):
         super().__init__()
         self.encoder = Encoder(encoder, in_chans=9)
         if weights is not None:
-            load_tiled(self.encoder, weights)
+            load_pair_as_triplet(self.encoder, weights)
         self.decoder = pose_decoder(self.encoder.channels[-1], width)
         self.decoder[-1] = nn.Conv2d(width, 12, 1)   # Monodepth2's decoder with two poses out
 
