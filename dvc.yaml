@@ -214,6 +214,7 @@ stages:
       - results/ch5/per_image/pose_monodepth2_ate.csv
       - results/ch5/per_image/pose_mean_odometry_ate.csv
       # chapter 6 (C6.1-C6.5; C6.4's generalisation study is not built)
+      - results/ch4/per_image/train_mean_scaled.csv     # has STDepthFormer learned the scene?
       - results/ch4/per_image/manydepth.csv
       - results/ch4/per_image/ours.csv
       - results/ch6/per_image
@@ -1188,6 +1189,7 @@ stages:
         - src/depthcast/data/formats/synth_gt.py
         - data/synth/kitti
         - src/depthcast/experiments/ch6.py
+        - src/depthcast/experiments/ch6_evaluation.py
         - src/depthcast/depthkit/common.py
         - src/depthcast/depthkit/stdepth.py
         - src/depthcast/models/encoders.py

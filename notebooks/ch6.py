@@ -276,9 +276,9 @@ if spread_path.is_file():
         f"**Do E2's hypotheses differ?** Over {s['images']} test snippets, {s['samples']} samples of D(t+{s['target']}) "
         f"each: the samples' standard deviation is {100 * s['relative_std_across_samples']:.2f} % of their mean depth "
         f"per pixel, against {100 * s['relative_std_across_pixels']:.1f} % for the spread of depth over one sample's "
-        f"pixels. " + ("The samples are practically one hypothesis (the thesis saw the same collapse to one mode)."
-                       if s["relative_std_across_samples"] < 0.1 * s["relative_std_across_pixels"] else
-                       "The samples differ noticeably.")))
+        f"pixels: the hypotheses differ by {s['relative_std_across_samples'] / s['relative_std_across_pixels']:.0%} of "
+        f"the depth's spread within one map (the thesis saw its VAE collapse to one mode; a model that has not "
+        f"learned the scene's structure says little about modes)."))
 else:
     note(f"{spread_path} is missing: E2's sample spread is not reported.")
 

@@ -174,6 +174,7 @@ def test_all_of_needs_every_part():
 
 
 def test_c5_4_is_inconclusive_when_the_pose_network_does_not_beat_mean_odometry(tmp_path):
+    import depthcast.claims.ledger  # noqa: F401  (its import registers the claims)
     from depthcast.claims.registry import REGISTRY
 
     rng = np.random.default_rng(0)
@@ -191,3 +192,19 @@ def test_c5_4_is_inconclusive_when_the_pose_network_does_not_beat_mean_odometry(
     write("mean_odometry", good / 3)      # both networks far worse than the mean step
     result = REGISTRY["C5.4"].evaluate(tmp_path)
     assert result.verdict == "inconclusive" and "does not beat mean odometry" in result.detail
+
+
+def test_chapter_6_verdicts_need_a_model_that_beats_the_constant_map(tmp_path):
+    import depthcast.claims.ledger  # noqa: F401  (its import registers the claims)
+    from depthcast.claims.registry import REGISTRY
+
+    rng = np.random.default_rng(0)
+    constant = rng.uniform(0.4, 0.5, 80)
+    _write(tmp_path, "ch4/per_image/train_mean_scaled.csv", constant, subset="all")
+    _write(tmp_path, "ch6/per_image/e1_unshared/t5.csv", constant - 0.05, subset="all")
+    _write(tmp_path, "ch6/per_image/ours/t5.csv", constant - 0.10 + rng.normal(0, 0.005, 80), subset="all")
+    _write(tmp_path, "ch6/per_image/ours/t0.csv", constant - 0.15, subset="all")   # learned: a real verdict
+    assert REGISTRY["C6.5"].evaluate(tmp_path).verdict == "reproduced"
+    _write(tmp_path, "ch6/per_image/ours/t0.csv", constant + 0.001, subset="all")  # no better than a constant
+    result = REGISTRY["C6.5"].evaluate(tmp_path)
+    assert result.verdict == "inconclusive" and "has not learned the scene" in result.detail

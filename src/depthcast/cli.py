@@ -144,12 +144,11 @@ def _ch5_diagnose(args) -> int:
 
 
 def _ch6_evaluate(args) -> int:
-    from depthcast.evaluation.depth import output_paths
-    from depthcast.experiments import ch6
+    from depthcast.experiments import ch6_evaluation
 
-    for target, result in ch6.evaluate_variant(load_params(args.params), args.model).items():
+    for target, result in ch6_evaluation.evaluate_variant(load_params(args.params), args.model).items():
         print(f"ch6/{args.model}: D(t+{target}) AbsRel {result['all']['abs_rel']:.4f} "
-              f"({result['_meta']['n_images']} images); wrote {output_paths('ch6', f'{args.model}/t{target}')['metrics']}")
+              f"({result['_meta']['n_images']} images); wrote results/ch6/metrics/{args.model}/t{target}.json")
     return 0
 
 

@@ -180,22 +180,40 @@ def _c5_5(root: Path) -> ClaimResult:
 
 
 # ------------------------------------------------------------------------------------ chapter 6
+def _if_the_scene_is_learned(root: Path, result: ClaimResult) -> ClaimResult:
+    """A chapter-6 comparison says something only of models that learned the scene: unless
+    STDepthFormer's D(t) beats the median-scaled constant map (chapter 4's reference) on the same
+    test frames, a verdict is between near-constant maps and reads "inconclusive"."""
+    learned = paired_improvement(root, per_image("ch4", "train_mean_scaled"), per_image("ch6", "ours/t0"), ["abs_rel"],
+                                 extra="(STDepthFormer's D(t) against the median-scaled constant)")
+    if result.verdict == "not measured yet" or learned.verdict == "not measured yet":
+        return all_of([result, learned])
+    if learned.verdict != "reproduced":
+        return ClaimResult("inconclusive", result.effect, result.interval,
+                           f"{result.detail} | but STDepthFormer has not learned the scene: {learned.detail}",
+                           tuple(dict.fromkeys(result.files + learned.files)))
+    return result
+
+
 @claim("C6.1", "ch6", "STDepthFormer's D(t+5) beats the chapter-5 forecaster at 0.5 s.")
 def _c6_1(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch5", "ours_500ms"), per_image("ch6", "ours/t5"), DEPTH)
+    return _if_the_scene_is_learned(
+        root, paired_improvement(root, per_image("ch5", "ours_500ms"), per_image("ch6", "ours/t5"), DEPTH))
 
 
 @claim("C6.2", "ch6", "Error grows monotonically over t, t+1, t+3, t+5.")
 def _c6_2(root: Path) -> ClaimResult:
-    return grows_with(root, [per_image("ch6", f"ours/t{n}") for n in (0, 1, 3, 5)], "abs_rel")
+    return _if_the_scene_is_learned(
+        root, grows_with(root, [per_image("ch6", f"ours/t{n}") for n in (0, 1, 3, 5)], "abs_rel"))
 
 
 @claim("C6.3", "ch6", "The stereo-trained variant is best on dynamic objects.")
 def _c6_3(root: Path) -> ClaimResult:
     # tab:stdepth_staticVSdynamic's other rows: the ManyDepth-style model, chapter 4's method, ours (mono)
-    return all_of([paired_improvement(root, per_image(ch, run), per_image("ch6", "e3_stereo/t0"), DEPTH,
-                                      subset="dynamic", extra=f"(against {ch} {run})")
-                   for ch, run in (("ch4", "manydepth"), ("ch4", "ours"), ("ch6", "ours/t0"))])
+    return _if_the_scene_is_learned(root, all_of([
+        paired_improvement(root, per_image(ch, run), per_image("ch6", "e3_stereo/t0"), DEPTH, subset="dynamic",
+                           extra=f"(against {ch} {run})")
+        for ch, run in (("ch4", "manydepth"), ("ch4", "ours"), ("ch6", "ours/t0"))]))
 
 
 @claim("C6.4", "ch6", "It generalises better than a cost-volume (ManyDepth-style) model under a domain gap, "
@@ -207,4 +225,5 @@ def _c6_4(root: Path) -> ClaimResult:
 
 @claim("C6.5", "ch6", "A shared state predictor beats an unshared one (E1).")
 def _c6_5(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch6", "e1_unshared/t5"), per_image("ch6", "ours/t5"), ["abs_rel"])
+    return _if_the_scene_is_learned(
+        root, paired_improvement(root, per_image("ch6", "e1_unshared/t5"), per_image("ch6", "ours/t5"), ["abs_rel"]))
