@@ -165,7 +165,6 @@ for n, printed in STEPS.items():
         rows.append({"predicted": printed, "method": "Ours (STDepthFormer)", **row_of(r), "Δ Abs Rel − ours t+5": np.nan})
 r = metrics_of("inference_only/t0")
 if r is not None:
-    iv = paired((CHAPTER, "inference_only/t0"), (CHAPTER, "ours/t0"))
     rows.append({"predicted": STEPS[0], "method": "Ours, trained for D(t) only", **row_of(r),
                  "Δ Abs Rel − ours t+5": np.nan})
 for key, name in (("ours_500ms", "Chapter-5 forecaster (TAM)"), ("forecast_monodepth2_500ms", "ForecastMonodepth2-style")):

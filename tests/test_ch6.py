@@ -112,17 +112,14 @@ def test_e2_draws_different_hypotheses_from_different_noise_and_records_its_kl()
     context = torch.rand(1, 4, 3, 64, 192)
     vaes = [m for m in model.modules() if isinstance(m, VariationalStatePredictor)]
     assert vaes
-    with torch.no_grad():
-        for seed, runs in ((1, []), (2, [])):
-            for m in vaes:
-                m.generator = torch.Generator().manual_seed(seed)
-            runs.append(model(context)[5][0])
-            if seed == 1:
-                first = runs[0]
-        second = runs[0]
+
+    def sample(seed: int) -> torch.Tensor:
         for m in vaes:
-            m.generator = torch.Generator().manual_seed(1)
-        again = model(context)[5][0]
+            m.generator = torch.Generator().manual_seed(seed)
+        with torch.no_grad():
+            return model(context)[5][0]
+
+    first, second, again = sample(1), sample(2), sample(1)
     torch.testing.assert_close(again, first)            # the same noise, the same hypothesis
     assert not torch.allclose(first, second)            # other noise, another one
     kl = model.rollout.take_kl()

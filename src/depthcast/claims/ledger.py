@@ -24,6 +24,18 @@ from depthcast.claims.registry import ClaimResult, claim
 DEPTH = ["abs_rel", "rmse", "rmse_log"]
 
 
+def _only_if(result: ClaimResult, precondition: ClaimResult, failed: str) -> ClaimResult:
+    """``result``, if ``precondition`` (a comparison that makes it informative) is reproduced;
+    else "inconclusive", saying why (``failed``); "not measured yet" while either lacks its files."""
+    if result.verdict == "not measured yet" or precondition.verdict == "not measured yet":
+        return all_of([result, precondition])
+    if precondition.verdict != "reproduced":
+        return ClaimResult("inconclusive", result.effect, result.interval,
+                           f"{result.detail} | but {failed}: {precondition.detail}",
+                           tuple(dict.fromkeys(result.files + precondition.files)))
+    return result
+
+
 # ------------------------------------------------------------------------------------ chapter 3
 @claim("C3.1", "ch3", "An optimal baseline D accepts most real a-contrario pairs (thesis: 99.9 % wrongly "
        "classified); the a contrario D rejects most (thesis: 91.9 %).")
@@ -161,13 +173,7 @@ def _c5_4(root: Path) -> ClaimResult:
     # that does not beat the mean odometry step makes the comparison uninformative
     works = paired_improvement(root, per_image("ch5", "pose_mean_odometry_ate"), per_image("ch5", "pose_monodepth2_ate"),
                                ["ate"], subset=None, extra="(the pose network against mean odometry)")
-    if close.verdict == "not measured yet" or works.verdict == "not measured yet":
-        return all_of([close, works])
-    if works.verdict != "reproduced":
-        return ClaimResult("inconclusive", close.effect, close.interval,
-                           f"{close.detail} | but the pose network does not beat mean odometry: {works.detail}",
-                           tuple(dict.fromkeys(close.files + works.files)))
-    return close
+    return _only_if(close, works, "the pose network does not beat mean odometry")
 
 
 @claim("C5.5", "ch5", "At 0.5 s the forecaster improves AbsRel over ForecastMonodepth2 most at short and mid range "
@@ -186,13 +192,7 @@ def _if_the_scene_is_learned(root: Path, result: ClaimResult) -> ClaimResult:
     test frames, a verdict is between near-constant maps and reads "inconclusive"."""
     learned = paired_improvement(root, per_image("ch4", "train_mean_scaled"), per_image("ch6", "ours/t0"), ["abs_rel"],
                                  extra="(STDepthFormer's D(t) against the median-scaled constant)")
-    if result.verdict == "not measured yet" or learned.verdict == "not measured yet":
-        return all_of([result, learned])
-    if learned.verdict != "reproduced":
-        return ClaimResult("inconclusive", result.effect, result.interval,
-                           f"{result.detail} | but STDepthFormer has not learned the scene: {learned.detail}",
-                           tuple(dict.fromkeys(result.files + learned.files)))
-    return result
+    return _only_if(result, learned, "STDepthFormer has not learned the scene")
 
 
 @claim("C6.1", "ch6", "STDepthFormer's D(t+5) beats the chapter-5 forecaster at 0.5 s.")

@@ -70,8 +70,7 @@ def _evaluate_into(model: DepthModel, params: Params, variant: str, state: str, 
     result = evaluate(model, params, chapter="ch6", name=state, results=staging)
     written = output_paths("ch6", state, staging)
     for kind in ("per_image", "samples", "metrics"):
-        final = output_paths("ch6", f"{variant}_{state}", results)[kind]
-        final = final.parent / variant / f"{state}{final.suffix}"
+        final = results / "ch6" / kind / variant / written[kind].name
         final.parent.mkdir(parents=True, exist_ok=True)
         written[kind].replace(final)
     shutil.rmtree(staging)
