@@ -213,7 +213,7 @@ stages:
       - results/ch5/per_image/pose_ours_ate.csv
       - results/ch5/per_image/pose_monodepth2_ate.csv
       - results/ch5/per_image/pose_mean_odometry_ate.csv
-      # chapter 6 (C6.1-C6.5; C6.4's generalisation study is not built)
+      # chapter 6 (C6.1-C6.5; C6.4 reads results/ch6/per_image/generalisation)
       - results/ch4/per_image/train_mean_scaled.csv     # has STDepthFormer learned the scene?
       - results/ch4/per_image/manydepth.csv
       - results/ch4/per_image/ours.csv
@@ -1217,6 +1217,62 @@ stages:
             cache: false
         - results/ch6/samples/${key}:
             cache: false
+
+  # fig:generalization_study: the inference-only and single-frame models of ch6.generalisation.variants
+  # and chapter 4's ManyDepth-style model, without retraining, on KITTI told f = focal_px, the
+  # Cityscapes stand-in and the RobotCar weather traversals (depthcast.experiments.ch6_generalisation)
+  generalise_ch6:
+    cmd: python -m depthcast ch6-generalise
+    deps:
+      - src/depthcast/experiments/ch6_generalisation.py
+      - src/depthcast/evaluation/generalisation.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/robotcar.py
+      - data/synth/kitti
+      - data/synth/cityscapes
+      - data/synth/robotcar
+      - src/depthcast/experiments/ch6.py
+      - src/depthcast/experiments/ch6_evaluation.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/stdepth.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/forecaster.py
+      - src/depthcast/models/stdepthformer.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/geometry
+      - runs/ch6/inference_only/model.safetensors
+      - runs/ch6/inference_only/model.json
+      - runs/ch6/single_frame/model.safetensors
+      - runs/ch6/single_frame/model.json
+      - runs/ch4/manydepth/model.safetensors
+      - runs/ch4/manydepth/model.json
+    params:
+      - seed
+      - data
+      - eval
+      - ch4.instance.manydepth
+      - ch6.context
+      - ch6.model
+      - ch6.threads
+      - ch6.generalisation
+      - ch6.variants.inference_only
+      - ch6.variants.single_frame
+    outs:
+      - results/ch6/metrics/generalisation:
+          cache: false
+      - results/ch6/per_image/generalisation:
+          cache: false
 
   notebook_ch6:
     cmd: python -m depthcast notebook ch6

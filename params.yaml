@@ -604,6 +604,7 @@ ch6:
       - 1
       - 3
       - 5
+      context: null
       state_predictor: shared
       stereo: false
       scored:
@@ -617,6 +618,7 @@ ch6:
       - 1
       - 3
       - 5
+      context: null
       state_predictor: unshared
       stereo: false
       scored:
@@ -627,6 +629,7 @@ ch6:
       - 1
       - 3
       - 5
+      context: null
       state_predictor: vae
       stereo: false
       scored:
@@ -637,6 +640,7 @@ ch6:
       - 1
       - 3
       - 5
+      context: null
       state_predictor: shared
       stereo: true
       scored:
@@ -645,10 +649,34 @@ ch6:
     inference_only:
       targets:
       - 0
+      context: null
       state_predictor: shared
       stereo: false
       scored:
       - 0
+    single_frame:
+      targets:
+      - 0
+      context: 1
+      state_predictor: shared
+      stereo: false
+      scored:
+      - 0
+  generalisation:
+    variants:
+    - inference_only
+    - single_frame
+    cityscapes_split: val
+    focal_px: 1.0
+    weather:
+    - overcast
+    - rain
+    - snow
+    robotcar_intrinsics:
+    - 0.768
+    - 1.024
+    - 0.5
+    - 0.5
 bench:
   repeats: 5
   n_images: 8

@@ -20,8 +20,8 @@
 # the error per predicted step beside the chapter-5 forecasters (tab:results-1), static and
 # dynamic points beside chapter 4's models and the stereo-trained variant
 # (tab:stdepth_staticVSdynamic), the ablations E1–E3 (fig:ablations-chap6), whether E2's
-# samples differ, and one forecast sequence (fig:qualitative_perf). The generalisation study
-# (fig:generalization_study) is not built yet and is named as missing below.
+# samples differ, one forecast sequence (fig:qualitative_perf) and the generalisation study
+# without retraining (fig:generalization_study).
 #
 # **How this differs from the thesis's set-up** (stated again beside each table): the world is
 # synthetic, the input is the `cpu` preset's resolution, the Swin is narrower and shallower
@@ -32,8 +32,8 @@
 # Everything is read from result files under `results_root`: `ch6/metrics/<variant>/t<n>.json`,
 # `ch6/per_image/<variant>/t<n>.csv`, `ch6/samples/<variant>/t<n>.npz` (the chapter's
 # evaluation stages), `ch6/metrics/e2_vae/vae_spread.json`, `ch5/{metrics,per_image,samples}/`
-# (the chapter-5 forecasters at 0.5 s) and `ch4/{metrics,per_image}/` (chapter 4's method and
-# the ManyDepth-style model). Training times come from `runs/ch6/*/train_time.json`. A missing
+# (the chapter-5 forecasters at 0.5 s), `ch4/{metrics,per_image}/` (chapter 4's method and
+# the ManyDepth-style model) and `ch6/{metrics,per_image}/generalisation/` (the generalisation study). Training times come from `runs/ch6/*/train_time.json`. A missing
 # file is named where it is needed and its rows are left out.
 
 # %% tags=["parameters"]
@@ -332,13 +332,46 @@ else:
     show(fig, "fig:qualitative_perf")
 
 # %% [markdown]
-# ## fig:generalization_study — not built yet
+# ## fig:generalization_study — depth inference off the training distribution
 #
-# The thesis trains the architecture for D(t) only (the `inference_only` variant, trained and
-# scored above) and compares it with ManyDepth and a single-frame Swin model under a domain gap
-# (Cityscapes), wrong intrinsics (f = 1, centred principal point) and weather (RobotCar overcast /
-# rain / snow). The evaluation on those shifted test sets and the single-frame Swin baseline are
-# not implemented yet, so the figure and C6.4 are not measured.
+# The architecture trained for D(t) only (`inference_only`, k = 4 frames), the same network seeing
+# the present frame alone (`single_frame`, k = 1: the single-frame Swin model, DepthFormer-like)
+# and chapter 4's ManyDepth-style cost-volume model (frames t−1, t and the intrinsics), all
+# trained on KITTI and scored without retraining on: KITTI as trained; KITTI with every model told
+# f = `focal_px` pixels and a centred principal point (only a model that reads K can be hurt);
+# the Cityscapes stand-in (another city, camera height and field of view; GT from its disparity
+# maps); and the RobotCar stand-in's overcast / rain / snow traversals (projected LiDAR-like GT).
+# AbsRel with its 95 % bootstrap interval over the images; every model scores the same images.
+
+# %%
+GEN_MODELS = [*params.ch6.generalisation.variants, "manydepth"]
+GEN_NAMES = {"inference_only": "Ours, inference only (k=4)", "single_frame": "Single-frame Swin (k=1)",
+             "manydepth": "ManyDepth-style (ch. 4)"}
+gen = {m: metrics_of(f"generalisation/{m}") for m in GEN_MODELS}
+if all(gen.values()):
+    sets = list(gen[GEN_MODELS[0]]["sets"])
+    fig, ax = plt.subplots(figsize=(8.5, 3.4))
+    width = 0.8 / len(GEN_MODELS)
+    for j, m in enumerate(GEN_MODELS):
+        ivs = [bootstrap_mean(image_values(f"generalisation/{m}/{name}").to_numpy()) for name in sets]
+        ax.bar(np.arange(len(sets)) + (j - (len(GEN_MODELS) - 1) / 2) * width, [iv.effect for iv in ivs], width,
+               yerr=[[iv.effect - iv.low for iv in ivs], [iv.high - iv.effect for iv in ivs]], capsize=3,
+               label=GEN_NAMES.get(m, m))
+    ax.set_xticks(range(len(sets)), [name.replace("_", "\n", 1) for name in sets])
+    ax.set_ylabel("Abs Rel")
+    ax.set_title("Generalisation without retraining (measured)")
+    ax.legend(fontsize=8)
+    show(fig, "fig:generalization_study")
+    rows = [{"model": GEN_NAMES.get(m, m), "set": name, "images": v["n_images"], **row_of(v, cols=ERRORS)}
+            for m in GEN_MODELS for name, v in gen[m]["sets"].items()]
+    table(pd.DataFrame(rows), "tab:ch6_generalisation",
+          f"Generalisation study, measured ({SETUP}); the thesis gives this study as a figure without numbers.")
+    display(Markdown("\n".join(
+        f"- {name}: ManyDepth-style − {GEN_NAMES[v]}: "
+        f"{fmt_iv(paired((CHAPTER, f'generalisation/manydepth/{name}'), (CHAPTER, f'generalisation/{v}/{name}')))}"
+        for v in params.ch6.generalisation.variants for name in sets)))
+else:
+    note("The generalisation study's results are missing (stage generalise_ch6): fig:generalization_study is not drawn.")
 
 # %% [markdown]
 # ## Training time

@@ -106,6 +106,23 @@ def test_every_variant_outputs_its_targets_at_four_scales_and_refuses_a_wrong_co
         _model()(torch.rand(1, 3, 3, 64, 192))
 
 
+def test_the_single_frame_variant_is_the_network_on_the_present_frame_alone():
+    from depthcast.experiments.ch6 import snippet_spec
+
+    params = preset("smoke")
+    variant = params.ch6.variants["single_frame"]
+    assert params.ch6.context_of(variant) == 1 and params.ch6.context_of(params.ch6.variants["ours"]) == 4
+    spec = snippet_spec(params.ch6, variant)
+    assert spec.offsets == (-1, 0, 1) and spec.inputs == (0,)   # its target's neighbours only: no past context
+    torch.manual_seed(0)
+    model = STDepthFormer(NET, variant, 1, (64, 192)).eval()
+    with torch.no_grad():
+        out = model(torch.rand(2, 1, 3, 64, 192))
+    assert list(out) == [0] and out[0][0].shape == (2, 1, 64, 192)
+    with pytest.raises(ValueError, match="k=1 takes"):
+        model(torch.rand(2, 4, 3, 64, 192))
+
+
 # ------------------------------------------------------------------------- E2: the Gaussian latent
 def test_e2_draws_different_hypotheses_from_different_noise_and_records_its_kl():
     model = _model("e2_vae")
@@ -122,8 +139,11 @@ def test_e2_draws_different_hypotheses_from_different_noise_and_records_its_kl()
     first, second, again = sample(1), sample(2), sample(1)
     torch.testing.assert_close(again, first)            # the same noise, the same hypothesis
     assert not torch.allclose(first, second)            # other noise, another one
+    assert model.rollout.take_kl() is None              # evaluation keeps no KL term (it would pile up)
+    model.train()
+    model(context)
     kl = model.rollout.take_kl()
-    assert kl is not None and kl.item() >= 0 and model.rollout.take_kl() is None   # taken once
+    assert kl is not None and kl.item() >= 0 and model.rollout.take_kl() is None   # training: taken once
 
 
 # ------------------------------------------------------- the objective on the rendered street

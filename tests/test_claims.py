@@ -208,3 +208,26 @@ def test_chapter_6_verdicts_need_a_model_that_beats_the_constant_map(tmp_path):
     _write(tmp_path, "ch6/per_image/ours/t0.csv", constant + 0.001, subset="all")  # no better than a constant
     result = REGISTRY["C6.5"].evaluate(tmp_path)
     assert result.verdict == "inconclusive" and "has not learned the scene" in result.detail
+
+
+def test_c6_4_has_one_part_per_shifted_set_and_needs_a_learned_inference_model(tmp_path):
+    import depthcast.claims.ledger  # noqa: F401  (its import registers the claims)
+    from depthcast.claims.registry import REGISTRY
+
+    assert REGISTRY["C6.4"].evaluate(tmp_path).verdict == "not measured yet"
+    rng = np.random.default_rng(1)
+    constant = rng.uniform(0.4, 0.5, 60)
+    _write(tmp_path, "ch4/per_image/train_mean_scaled.csv", constant, subset="all")
+    _write(tmp_path, "ch6/per_image/inference_only/t0.csv", constant - 0.15, subset="all")   # learned
+    for name in ("kitti", "cityscapes", "robotcar_rain"):
+        _write(tmp_path, f"ch6/per_image/generalisation/manydepth/{name}.csv", constant, subset="all")
+        _write(tmp_path, f"ch6/per_image/generalisation/inference_only/{name}.csv", constant - 0.1, subset="all")
+    result = REGISTRY["C6.4"].evaluate(tmp_path)
+    assert result.verdict == "reproduced"
+    assert "(cityscapes)" in result.detail and "(robotcar_rain)" in result.detail and "(kitti)" not in result.detail
+    # ManyDepth-style better under rain: one part fails, the claim is not reproduced
+    _write(tmp_path, "ch6/per_image/generalisation/inference_only/robotcar_rain.csv", constant + 0.1, subset="all")
+    assert REGISTRY["C6.4"].evaluate(tmp_path).verdict == "not reproduced"
+    _write(tmp_path, "ch6/per_image/inference_only/t0.csv", constant + 0.001, subset="all")   # not learned
+    result = REGISTRY["C6.4"].evaluate(tmp_path)
+    assert result.verdict == "inconclusive" and "has not learned the scene" in result.detail

@@ -134,9 +134,9 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert '"image/png"' in (repo / "results/ch5/ch5.ipynb").read_text()
     assert all(ledger[f"C5.{i}"]["verdict"] != "not measured yet" for i in range(1, 6))
     # chapter 6: every variant's scored states against the GT of t+n, the stereo variant metric, E2's
-    # spread, the tables beside the thesis, C6.1-C6.3 and C6.5 measured (C6.4's study is not built)
+    # spread, the tables beside the thesis, the generalisation study on every shifted set, C6.1-C6.5 measured
     for variant, targets in (("ours", (0, 1, 3, 5)), ("e1_unshared", (5,)), ("e2_vae", (5,)), ("e3_stereo", (0, 5)),
-                             ("inference_only", (0,))):
+                             ("inference_only", (0,)), ("single_frame", (0,))):
         for n in targets:
             result = json.loads((repo / f"results/ch6/metrics/{variant}/t{n}.json").read_text())
             assert result["_meta"].get("target_offset", 0) == n and result["all"]["abs_rel"] > 0, (variant, n)
@@ -145,8 +145,16 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     for tab in ("tab_results-1", "tab_stdepth_staticVSdynamic"):
         md = (repo / "results/ch6/tables" / f"{tab}.md").read_text()
         assert "measured here" in md and "thesis (reported)" in md, tab
-    assert '"image/png"' in (repo / "results/ch6/ch6.ipynb").read_text()
-    assert all(ledger[f"C6.{i}"]["verdict"] != "not measured yet" for i in (1, 2, 3, 5))
+    sets = {"kitti", "kitti_f1", "cityscapes", "robotcar_overcast", "robotcar_rain", "robotcar_snow"}
+    for model in ("inference_only", "single_frame", "manydepth"):
+        result = json.loads((repo / f"results/ch6/metrics/generalisation/{model}.json").read_text())
+        assert set(result["sets"]) == sets and all(v["all"]["abs_rel"] > 0 for v in result["sets"].values()), model
+        assert {p.stem for p in (repo / f"results/ch6/per_image/generalisation/{model}").glob("*.csv")} == sets
+    assert json.loads((repo / "results/ch6/metrics/single_frame/t0.json").read_text())["_meta"]["input_offsets"] == [0]
+    notebook = (repo / "results/ch6/ch6.ipynb").read_text()
+    assert '"image/png"' in notebook and "fig:generalization_study" in notebook
+    assert (repo / "results/ch6/figures/fig_generalization_study.png").is_file()
+    assert all(ledger[f"C6.{i}"]["verdict"] != "not measured yet" for i in range(1, 6))
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

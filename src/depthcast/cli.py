@@ -152,6 +152,15 @@ def _ch6_evaluate(args) -> int:
     return 0
 
 
+def _ch6_generalise(args) -> int:
+    from depthcast.experiments import ch6_generalisation
+
+    for model, sets in ch6_generalisation.run(load_params(args.params)).items():
+        print(f"ch6 generalisation, {model}: AbsRel " + ", ".join(f"{s} {m['abs_rel']:.4f}" for s, m in sets.items()))
+    print("wrote results/ch6/metrics/generalisation/*.json and results/ch6/per_image/generalisation/")
+    return 0
+
+
 def _pretrain(args) -> int:
     from depthcast.experiments import pretrain
 
@@ -262,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("ch6-evaluate", _ch6_evaluate, "stage: score each of the scored states of a chapter-6 variant into "
                 "results/ch6/{metrics,per_image,samples}/MODEL/tTGT.* (E2 also vae_spread.json)")
     p.add_argument("model", help="a key of ch6.variants")
+    command("ch6-generalise", _ch6_generalise, "stage: score the generalisation study's models on the shifted "
+            "test sets into results/ch6/{metrics,per_image}/generalisation/")
     command("ch4-segmenter", _ch4_segmenter, "stage: train and score chapter 4's instance segmenter (Mask R-CNN)")
     p = command("ch4-object-poses", _ch4_object_poses, "stage: score a chapter-4 model's object motions against "
                 "the renderer's into results/ch4/object_poses/MODEL.*")

@@ -398,10 +398,13 @@ class Ch6VariantConfig(Section):
 
     ``targets``: the depth states output (thesis {0, 1, 3, 5}; the inference-only model [0]);
     ``state_predictor``: ``shared`` (thesis), ``unshared`` (E1), ``vae`` (E2); ``stereo`` (E3):
-    each target warped from the rig's other camera with the known extrinsics, no pose network.
+    each target warped from the rig's other camera with the known extrinsics, no pose network;
+    ``context``: the variant's own k (null: ``ch6.context``); 1 is the single-frame Swin depth
+    model (DepthFormer-like) of fig:generalization_study, the same network seeing the present only.
     """
 
     targets: Annotated[list[NonNegativeInt], Field(min_length=1)]
+    context: PositiveInt | None
     state_predictor: Literal["shared", "unshared", "vae"]
     stereo: bool
     scored: Annotated[list[NonNegativeInt], Field(min_length=1)]   # the targets evaluated on the test split
@@ -420,6 +423,24 @@ class Ch6VariantConfig(Section):
         return self
 
 
+GENERALISATION = "generalisation"   # results/ch6/{metrics,per_image}/generalisation/
+
+
+class Ch6GeneralisationConfig(Section):
+    """fig:generalization_study (``depthcast.experiments.ch6_generalisation``): depth inference
+    without retraining under a domain gap (the Cityscapes stand-in, its disparity GT), wrong
+    intrinsics (KITTI test split with ``focal_px`` and a centred principal point) and weather (the
+    RobotCar stand-in's traversals of ``weather``), against chapter 4's ManyDepth-style model."""
+
+    variants: Annotated[list[str], Field(min_length=1)]   # ch6 variants compared (inference-only, single-frame)
+    cityscapes_split: Literal["train", "val", "test"]
+    focal_px: PositiveFloat             # the wrong focal length, in pixels of the network input (thesis f = 1)
+    weather: Annotated[list[str], Field(min_length=1)]    # RobotCar conditions (traversals.csv), test role
+    # RobotCar's normalised intrinsics fx/W, fy/H, cx/W, cy/H: the dataset keeps its camera models
+    # apart from the images (the SDK's models/); the stand-in renders with the Bumblebee XB3 centre's
+    robotcar_intrinsics: Annotated[list[PositiveFloat], Field(min_length=4, max_length=4)]
+
+
 class Ch6Config(Section):
     """Chapter 6: STDepthFormer, video-to-video depth (experiments/ch6.py)."""
 
@@ -435,12 +456,21 @@ class Ch6Config(Section):
     vae_samples: Annotated[int, Field(ge=2)]   # E2: samples per test image to measure whether hypotheses differ
     # each key names its result files and its stages' params (ch6.variants.KEY): no dots in it
     variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch6VariantConfig]
+    generalisation: Ch6GeneralisationConfig
 
     @model_validator(mode="after")
     def _has_variants(self) -> "Ch6Config":
         if not self.variants:
             raise ValueError("variants must name at least one model")
+        if GENERALISATION in self.variants:
+            raise ValueError(f"variant name {GENERALISATION!r} is taken by the generalisation study's results")
+        missing = [v for v in self.generalisation.variants if v not in self.variants]
+        if missing:
+            raise ValueError(f"generalisation.variants {missing} are not in ch6.variants")
         return self
+
+    def context_of(self, variant: Ch6VariantConfig) -> int:
+        return variant.context or self.context
 
 
 class Ch3SegmenterConfig(Section):
@@ -854,13 +884,21 @@ def _ch5(name: str) -> dict:
 
 
 def _ch6_variants() -> dict:
-    """tab:results-1's model, fig:ablations-chap6's E1-E3 and the inference-only model."""
+    """tab:results-1's model, fig:ablations-chap6's E1-E3, fig:generalization_study's inference-only
+    and single-frame models."""
     # scored: every step for tab:results-1; the ablations at t+5 (fig:ablations-chap6, forecasting),
     # the stereo variant also at t (tab:stdepth_staticVSdynamic)
-    ours = dict(targets=[0, 1, 3, 5], state_predictor="shared", stereo=False, scored=[0, 1, 3, 5])
+    ours = dict(targets=[0, 1, 3, 5], context=None, state_predictor="shared", stereo=False, scored=[0, 1, 3, 5])
     return {"ours": ours, "e1_unshared": dict(ours, state_predictor="unshared", scored=[5]),
             "e2_vae": dict(ours, state_predictor="vae", scored=[5]), "e3_stereo": dict(ours, stereo=True, scored=[0, 5]),
-            "inference_only": dict(ours, targets=[0], scored=[0])}
+            "inference_only": dict(ours, targets=[0], scored=[0]),
+            "single_frame": dict(ours, targets=[0], scored=[0], context=1)}
+
+
+def _ch6_generalisation() -> dict:
+    # 983.044 px at 1280 x 960 (the XB3 centre camera), the principal point at the centre as rendered
+    return dict(variants=["inference_only", "single_frame"], cityscapes_split="val", focal_px=1.0,
+                weather=["overcast", "rain", "snow"], robotcar_intrinsics=[0.768, 1.024, 0.5, 0.5])
 
 
 def _ch6(name: str) -> dict:
@@ -881,7 +919,7 @@ def _ch6(name: str) -> dict:
         return dict(context=4, model=net, loss=_OBJECTIVE, train=train(4, 1e-4, 6 * 39_810 // 4, 5000, 100, 8,
                                                                       "auto", False),
                     precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup=0, vae_samples=8,
-                    variants=_ch6_variants())
+                    variants=_ch6_variants(), generalisation=_ch6_generalisation())
     smoke = name == "smoke"
     net = dict(common, backbone="swin_tiny_patch4_window7_224", backbone_weights=None, embed_dim=16 if smoke else 32,
                depths=[1, 1, 1, 1] if smoke else [1, 1, 2, 1], heads=[1, 2, 4, 8], window=4,
@@ -894,7 +932,7 @@ def _ch6(name: str) -> dict:
     depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 60, 30, 5), 20)
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
-                variants=_ch6_variants())
+                variants=_ch6_variants(), generalisation=_ch6_generalisation())
 
 
 _EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,

@@ -12,6 +12,7 @@ from depthcast.claims.evidence import (
     all_of,
     equivalent,
     grows_with,
+    not_measured,
     paired_improvement,
     per_image,
     per_seed,
@@ -75,8 +76,6 @@ def _set_level(root: Path, rel: str, keys: tuple[str, ...], extra: str) -> Claim
     """Set-level effects whose bootstrap intervals the stage computed (``comparison`` in ``rel``),
     under the ledger's verdict rule (interval above 0 → reproduced, below → not reproduced)."""
     import json
-
-    from depthcast.claims.evidence import not_measured
 
     path = root / rel
     if not path.is_file():
@@ -186,12 +185,12 @@ def _c5_5(root: Path) -> ClaimResult:
 
 
 # ------------------------------------------------------------------------------------ chapter 6
-def _if_the_scene_is_learned(root: Path, result: ClaimResult) -> ClaimResult:
-    """A chapter-6 comparison says something only of models that learned the scene: unless
-    STDepthFormer's D(t) beats the median-scaled constant map (chapter 4's reference) on the same
-    test frames, a verdict is between near-constant maps and reads "inconclusive"."""
-    learned = paired_improvement(root, per_image("ch4", "train_mean_scaled"), per_image("ch6", "ours/t0"), ["abs_rel"],
-                                 extra="(STDepthFormer's D(t) against the median-scaled constant)")
+def _if_the_scene_is_learned(root: Path, result: ClaimResult, run: str = "ours/t0") -> ClaimResult:
+    """A chapter-6 comparison says something only of models that learned the scene: unless the
+    STDepthFormer ``run``'s D(t) beats the median-scaled constant map (chapter 4's reference) on the
+    same test frames, a verdict is between near-constant maps and reads "inconclusive"."""
+    learned = paired_improvement(root, per_image("ch4", "train_mean_scaled"), per_image("ch6", run), ["abs_rel"],
+                                 extra=f"(STDepthFormer {run} against the median-scaled constant)")
     return _only_if(result, learned, "STDepthFormer has not learned the scene")
 
 
@@ -219,8 +218,17 @@ def _c6_3(root: Path) -> ClaimResult:
 @claim("C6.4", "ch6", "It generalises better than a cost-volume (ManyDepth-style) model under a domain gap, "
        "wrong intrinsics and weather.")
 def _c6_4(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch6", "manydepth_shifted"), per_image("ch6", "stdepthformer_shifted"),
-                              ["abs_rel"], extra="(all shifted test sets pooled)")
+    # one part per shifted test set of depthcast.experiments.ch6_generalisation (every set but the
+    # unshifted "kitti" reference), each pairing the inference-only STDepthFormer with the
+    # ManyDepth-style model on the same images
+    ours = "ch6/per_image/generalisation/inference_only"
+    shifted = sorted(p.stem for p in (root / ours).glob("*.csv") if p.stem != "kitti")
+    if not shifted:
+        return not_measured([f"{ours}/*.csv"], "the generalisation study has not run (stage generalise_ch6)")
+    parts = [paired_improvement(root, per_image("ch6", f"generalisation/manydepth/{name}"),
+                                per_image("ch6", f"generalisation/inference_only/{name}"), ["abs_rel"], extra=f"({name})")
+             for name in shifted]
+    return _if_the_scene_is_learned(root, all_of(parts), run="inference_only/t0")
 
 
 @claim("C6.5", "ch6", "A shared state predictor beats an unshared one (E1).")

@@ -47,7 +47,7 @@ def variant_config(cfg: Ch6Config, name: str) -> Ch6VariantConfig:
 
 def snippet_spec(cfg: Ch6Config, variant: Ch6VariantConfig) -> SnippetSpec:
     """The thesis's snippets for the variant's targets; E3 also loads each target's other-camera frame."""
-    return dataclasses.replace(ch6(variant.targets, context=cfg.context), stereo=variant.stereo)
+    return dataclasses.replace(ch6(variant.targets, context=cfg.context_of(variant)), stereo=variant.stereo)
 
 
 def build_model(params: Params, variant: Ch6VariantConfig, weights: bool = True) -> STDepthFormer:
@@ -55,11 +55,11 @@ def build_model(params: Params, variant: Ch6VariantConfig, weights: bool = True)
     (before loading trained weights)."""
     cfg = params.ch6
     net = cfg.model if weights else cfg.model.model_copy(update={"backbone_weights": None, "pose_weights": None})
-    return STDepthFormer(net, variant, cfg.context, (params.data.height, params.data.width))
+    return STDepthFormer(net, variant, cfg.context_of(variant), (params.data.height, params.data.width))
 
 
 def training_set(params: Params, spec: SnippetSpec) -> SnippetDataset:
-    """The Eigen-Zhou snippets of both cameras that have every frame ``t-3 .. t+6``."""
+    """The Eigen-Zhou snippets of both cameras that have every frame of ``spec`` (``t-3 .. t+6``)."""
     cfg = params.ch6
     frames = KittiFrames(params.data.root("kitti"), params.data.height, params.data.width)
     index = split_index(frames, TRAIN_SPLIT, spec)

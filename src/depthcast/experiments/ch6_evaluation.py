@@ -56,7 +56,7 @@ def depth_model(model: STDepthFormer, variant: Ch6VariantConfig, params: Params,
     """State ``D_{t+target}`` as the evaluation sees it: the context ending at the test frame in,
     scored against the GT of ``t + target``; the stereo-trained variant is metric (no median scaling)."""
     return DepthModel(family="ch6_stdepthformer", predict=stdepth_predictor(model, target, params.ch6.model.eval_min_depth),
-                      input_offsets=context_offsets(params.ch6.context), median_scaling=not variant.stereo,
+                      input_offsets=context_offsets(model.context), median_scaling=not variant.stereo,
                       target_offset=target)
 
 
@@ -103,10 +103,10 @@ def vae_spread(model: STDepthFormer, params: Params, target: int, images: int = 
     collapsed model has the first far below the second)."""
     cfg = params.ch6
     frames = KittiFrames(params.data.root("kitti"), params.data.height, params.data.width)
-    spec = SnippetSpec("ch6_context", inputs=context_offsets(cfg.context), targets=(0,), sources={0: (-1,)})
+    spec = SnippetSpec("ch6_context", inputs=context_offsets(model.context), targets=(0,), sources={0: (-1,)})
     index = split_index(frames, TEST_SPLIT, spec)[:images]
     if not index:
-        raise Ch6Error(f"{params.data.kitti_root}/{TEST_SPLIT}: no test frame has {cfg.context} context frames")
+        raise Ch6Error(f"{params.data.kitti_root}/{TEST_SPLIT}: no test frame has {model.context} context frames")
     dataset = SnippetDataset(index, spec, frames)
     seed_noise(model, params.seed)
     predict = stdepth_predictor(model, target, cfg.model.eval_min_depth)

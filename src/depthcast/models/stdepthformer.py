@@ -138,8 +138,8 @@ class StatePredictor(nn.Module):
 
 class VariationalStatePredictor(StatePredictor):
     """E2: the state predictor's latent is Gaussian, ``z = mu + sigma * eps`` (a VAE's
-    reparametrisation), ``mu`` and ``log sigma^2`` 1x1 heads on the Swin output; ``kl`` holds the
-    KL divergence to N(0, I) of the last calls (mean over latent units), for the loss.
+    reparametrisation), ``mu`` and ``log sigma^2`` 1x1 heads on the Swin output; in training mode
+    ``kl`` holds the KL divergence to N(0, I) of the last calls (mean over latent units), for the loss.
 
     ``generator``: the noise source at evaluation (seeded by the loader, so samples reproduce).
     """
@@ -154,7 +154,8 @@ class VariationalStatePredictor(StatePredictor):
     def transition(self, x: torch.Tensor) -> torch.Tensor:
         mu, log_var = self.heads(super().transition(x)).chunk(2, dim=1)
         log_var = log_var.clamp(-10.0, 10.0)
-        self.kl.append(0.5 * (mu.pow(2) + log_var.exp() - 1.0 - log_var).mean())
+        if self.training:   # the loss's term; kept at evaluation it would pile up, sample after sample
+            self.kl.append(0.5 * (mu.pow(2) + log_var.exp() - 1.0 - log_var).mean())
         eps = torch.randn(mu.shape, generator=self.generator, device=mu.device, dtype=mu.dtype)
         return mu + (0.5 * log_var).exp() * eps
 
