@@ -341,12 +341,13 @@ else:
 # f = `focal_px` pixels and a centred principal point (only a model that reads K can be hurt);
 # the Cityscapes stand-in (another city, camera height and field of view; GT from its disparity
 # maps); and the RobotCar stand-in's overcast / rain / snow traversals (projected LiDAR-like GT).
-# AbsRel with its 95 % bootstrap interval over the images; every model scores the same images.
+# AbsRel with its 95 % bootstrap interval over the images; every model scores the same images. The
+# black mark is the median-scaled constant map on each set: a model at the mark learned nothing.
 
 # %%
 GEN_MODELS = [*params.ch6.generalisation.variants, "manydepth"]
 GEN_NAMES = {"inference_only": "Ours, inference only (k=4)", "single_frame": "Single-frame Swin (k=1)",
-             "manydepth": "ManyDepth-style (ch. 4)"}
+             "manydepth": "ManyDepth-style (ch. 4)", "constant": "median-scaled constant"}
 gen = {m: metrics_of(f"generalisation/{m}") for m in GEN_MODELS}
 if all(gen.values()):
     sets = list(gen[GEN_MODELS[0]]["sets"])
@@ -357,13 +358,18 @@ if all(gen.values()):
         ax.bar(np.arange(len(sets)) + (j - (len(GEN_MODELS) - 1) / 2) * width, [iv.effect for iv in ivs], width,
                yerr=[[iv.effect - iv.low for iv in ivs], [iv.high - iv.effect for iv in ivs]], capsize=3,
                label=GEN_NAMES.get(m, m))
+    floor = metrics_of("generalisation/constant")
+    if floor:   # what a map that learned nothing scores on each set
+        ax.scatter(range(len(sets)), [floor["sets"][name]["all"]["abs_rel"] for name in sets], marker="_", s=900,
+                   color="k", zorder=3, label=GEN_NAMES["constant"])
     ax.set_xticks(range(len(sets)), [name.replace("_", "\n", 1) for name in sets])
     ax.set_ylabel("Abs Rel")
     ax.set_title("Generalisation without retraining (measured)")
     ax.legend(fontsize=8)
     show(fig, "fig:generalization_study")
+    reported = {**gen, **({"constant": floor} if floor else {})}
     rows = [{"model": GEN_NAMES.get(m, m), "set": name, "images": v["n_images"], **row_of(v, cols=ERRORS)}
-            for m in GEN_MODELS for name, v in gen[m]["sets"].items()]
+            for m, result in reported.items() for name, v in result["sets"].items()]
     table(pd.DataFrame(rows), "tab:ch6_generalisation",
           f"Generalisation study, measured ({SETUP}); the thesis gives this study as a figure without numbers.")
     display(Markdown("\n".join(

@@ -146,7 +146,7 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
         md = (repo / "results/ch6/tables" / f"{tab}.md").read_text()
         assert "measured here" in md and "thesis (reported)" in md, tab
     sets = {"kitti", "kitti_f1", "cityscapes", "robotcar_overcast", "robotcar_rain", "robotcar_snow"}
-    for model in ("inference_only", "single_frame", "manydepth"):
+    for model in ("inference_only", "single_frame", "manydepth", "constant"):
         result = json.loads((repo / f"results/ch6/metrics/generalisation/{model}.json").read_text())
         assert set(result["sets"]) == sets and all(v["all"]["abs_rel"] > 0 for v in result["sets"].values()), model
         assert {p.stem for p in (repo / f"results/ch6/per_image/generalisation/{model}").glob("*.csv")} == sets

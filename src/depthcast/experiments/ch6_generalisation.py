@@ -2,7 +2,8 @@
 
 ``python -m depthcast ch6-generalise`` scores, without retraining, the chapter-6 models of
 ``ch6.generalisation.variants`` (the inference-only STDepthFormer, the single-frame Swin model)
-and chapter 4's ManyDepth-style cost-volume model on the shifted test sets of
+and chapter 4's ManyDepth-style cost-volume model, with the median-scaled constant map as the
+floor, on the shifted test sets of
 :mod:`depthcast.evaluation.generalisation`: KITTI as trained (the reference), KITTI told
 ``f = focal_px`` with a centred principal point, the Cityscapes stand-in, and the RobotCar
 traversals of ``weather``. Every model scores the same samples (the longest context decides which
@@ -35,6 +36,7 @@ from depthcast.training import WEIGHTS_NAME
 
 COST_VOLUME = "manydepth"
 COST_VOLUME_RUN = Path("runs/ch4/manydepth")   # chapter 4's ManyDepth-style model (train_ch4_instance@manydepth)
+CONSTANT = "constant"
 
 
 def cost_volume_model(params: Params, run_dir: Path = COST_VOLUME_RUN) -> DepthModel:
@@ -54,7 +56,14 @@ def cost_volume_model(params: Params, run_dir: Path = COST_VOLUME_RUN) -> DepthM
     return DepthModel(family=COST_VOLUME, predict=predict, input_offsets=offsets)
 
 
+def constant_map() -> DepthModel:
+    """The same depth everywhere: median-scaled per image, what a model that learned nothing scores
+    on a set (chapter 4's ``train_mean_scaled`` reference on KITTI)."""
+    return DepthModel(family=CONSTANT, predict=lambda frames: torch.ones(frames.shape[0], 1, *frames.shape[-2:]))
+
+
 def models(params: Params) -> dict[str, DepthModel]:
+    """The compared models, then the constant map as every set's floor."""
     out = {}
     for name in params.ch6.generalisation.variants:
         model, variant = load_model(params, name)
@@ -63,6 +72,7 @@ def models(params: Params) -> dict[str, DepthModel]:
                              "compares depth inference (targets [0])")
         out[name] = depth_model(model, variant, params, 0)
     out[COST_VOLUME] = cost_volume_model(params)
+    out[CONSTANT] = constant_map()
     return out
 
 
