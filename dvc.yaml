@@ -1132,6 +1132,47 @@ stages:
   # Chapter 6, STDepthFormer (depthcast.experiments.ch6): each entry of ch6.variants (the full model,
   # E1 unshared / E2 variational state predictor, E3 stereo-trained, the inference-only model) is
   # trained on the ch6 snippets (t-3 .. t+6) and its scored states evaluated against the GT of t+tgt.
+  # the single-frame Swin model (ch6.single_frame, k = 1): the generalisation study's baseline and,
+  # with ch6.warm_start, the start of every variant below
+  train_ch6_single_frame:
+    cmd: python -m depthcast train ch6 single_frame
+    deps:
+      - src/depthcast/experiments/ch6.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/stdepth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/geometry
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/forecaster.py
+      - src/depthcast/models/stdepthformer.py
+      - src/depthcast/training
+      - data/synth/kitti
+      # the trained baseline's pose encoder: the triplet pose network starts from it (cpu / smoke)
+      - runs/ch4/monodepth2/pose_encoder.safetensors
+    params:
+      - seed
+      - data.kitti_root
+      - data.height
+      - data.width
+      - ch6.model
+      - ch6.loss
+      - ch6.train
+      - ch6.precision
+      - ch6.threads
+      - ch6.lr_decay_at
+      - ch6.augment
+      - ch6.automask_warmup
+      - ch6.single_frame
+    outs:
+      - runs/ch6/single_frame
+
   train_ch6:
     foreach: ${ch6.variants}
     do:
@@ -1156,6 +1197,8 @@ stages:
         - data/synth/kitti
         # the trained baseline's pose encoder: the triplet pose network starts from it (cpu / smoke)
         - runs/ch4/monodepth2/pose_encoder.safetensors
+        # ch6.warm_start: every variant starts from the single-frame model's tensors that fit
+        - runs/ch6/single_frame/model.safetensors
       params:
         - seed
         - data.kitti_root
@@ -1170,6 +1213,7 @@ stages:
         - ch6.lr_decay_at
         - ch6.augment
         - ch6.automask_warmup
+        - ch6.warm_start
         - ch6.variants.${key}
       outs:
         - runs/ch6/${key}
@@ -1267,7 +1311,7 @@ stages:
       - ch6.threads
       - ch6.generalisation
       - ch6.variants.inference_only
-      - ch6.variants.single_frame
+      - ch6.single_frame
     outs:
       - results/ch6/metrics/generalisation:
           cache: false

@@ -654,14 +654,15 @@ ch6:
       stereo: false
       scored:
       - 0
-    single_frame:
-      targets:
-      - 0
-      context: 1
-      state_predictor: shared
-      stereo: false
-      scored:
-      - 0
+  single_frame:
+    targets:
+    - 0
+    context: 1
+    state_predictor: shared
+    stereo: false
+    scored:
+    - 0
+  warm_start: true
   generalisation:
     variants:
     - inference_only

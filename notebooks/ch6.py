@@ -144,7 +144,8 @@ BUDGET = (f"{'/'.join(map(str, steps_run))} steps of batch {params.ch6.train.bat
           if steps_run else f"{params.ch6.train.max_steps} steps of batch {params.ch6.train.batch_size} (params ch6)")
 SETUP = (f"synthetic KITTI-like world, input {params.data.width}×{params.data.height}, Swin of embedding "
          f"{net.embed_dim} and depths {net.depths} {'from ' + net.backbone_weights if net.backbone_weights else 'from scratch'}, "
-         f"ST-block / state predictor of embedding {net.st_embed} and depth {net.st_depth}, {BUDGET}")
+         f"ST-block / state predictor of embedding {net.st_embed} and depth {net.st_depth}, {BUDGET}"
+         + (", every variant started from the single-frame model (ch6.warm_start)" if params.ch6.warm_start else ""))
 THESIS_SETUP = "real KITTI (Eigen split), 640×192, Swin-T from ImageNet, 6 epochs of batch 4"
 display(Markdown(f"Measured set-up: {SETUP}. Thesis: {THESIS_SETUP}."))
 
@@ -335,7 +336,8 @@ else:
 # ## fig:generalization_study — depth inference off the training distribution
 #
 # The architecture trained for D(t) only (`inference_only`, k = 4 frames), the same network seeing
-# the present frame alone (`single_frame`, k = 1: the single-frame Swin model, DepthFormer-like)
+# the present frame alone (`ch6.single_frame`, k = 1: the single-frame Swin model, DepthFormer-like;
+# with `ch6.warm_start` the other models' starting point)
 # and chapter 4's ManyDepth-style cost-volume model (frames t−1, t and the intrinsics), all
 # trained on KITTI and scored without retraining on: KITTI as trained; KITTI with every model told
 # f = `focal_px` pixels and a centred principal point (only a model that reads K can be hurt);

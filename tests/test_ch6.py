@@ -110,7 +110,7 @@ def test_the_single_frame_variant_is_the_network_on_the_present_frame_alone():
     from depthcast.experiments.ch6 import snippet_spec
 
     params = preset("smoke")
-    variant = params.ch6.variants["single_frame"]
+    variant = params.ch6.single_frame
     assert params.ch6.context_of(variant) == 1 and params.ch6.context_of(params.ch6.variants["ours"]) == 4
     spec = snippet_spec(params.ch6, variant)
     assert spec.offsets == (-1, 0, 1) and spec.inputs == (0,)   # its target's neighbours only: no past context
@@ -121,6 +121,29 @@ def test_the_single_frame_variant_is_the_network_on_the_present_frame_alone():
     assert list(out) == [0] and out[0][0].shape == (2, 1, 64, 192)
     with pytest.raises(ValueError, match="k=1 takes"):
         model(torch.rand(2, 4, 3, 64, 192))
+
+
+def test_a_variant_starts_from_the_single_frame_model_where_the_tensors_fit(tmp_path):
+    from safetensors.torch import save_file
+
+    from depthcast.experiments.ch6 import warm_start
+
+    torch.manual_seed(1)
+    single = STDepthFormer(NET, SMOKE.single_frame, 1, (64, 192))
+    save_file({k: v.contiguous() for k, v in single.state_dict().items()}, tmp_path / "model.safetensors")
+    model = _model("ours")
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    started = warm_start(model, tmp_path / "model.safetensors")
+    after, given = model.state_dict(), single.state_dict()
+    assert started["loaded"] + started["kept"] == len(after) and started["loaded"] > started["kept"] > 0
+    for key, value in after.items():
+        fits = key in given and given[key].shape == value.shape
+        torch.testing.assert_close(value, given[key] if fits else before[key], msg=key)
+    assert any(k.startswith("backbone.") for k in given) and all(   # the backbone and decoder all come over
+        torch.equal(after[k], given[k]) for k in given if k.startswith(("backbone.", "decoder.")))
+    assert any(k.startswith("rollout.") for k in after if torch.equal(after[k], before[k]))   # the state predictor is new
+    with pytest.raises(FileNotFoundError, match="single-frame model"):
+        warm_start(model, tmp_path / "absent.safetensors")
 
 
 # ------------------------------------------------------------------------- E2: the Gaussian latent

@@ -136,7 +136,7 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     # chapter 6: every variant's scored states against the GT of t+n, the stereo variant metric, E2's
     # spread, the tables beside the thesis, the generalisation study on every shifted set, C6.1-C6.5 measured
     for variant, targets in (("ours", (0, 1, 3, 5)), ("e1_unshared", (5,)), ("e2_vae", (5,)), ("e3_stereo", (0, 5)),
-                             ("inference_only", (0,)), ("single_frame", (0,))):
+                             ("inference_only", (0,))):
         for n in targets:
             result = json.loads((repo / f"results/ch6/metrics/{variant}/t{n}.json").read_text())
             assert result["_meta"].get("target_offset", 0) == n and result["all"]["abs_rel"] > 0, (variant, n)
@@ -150,7 +150,10 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
         result = json.loads((repo / f"results/ch6/metrics/generalisation/{model}.json").read_text())
         assert set(result["sets"]) == sets and all(v["all"]["abs_rel"] > 0 for v in result["sets"].values()), model
         assert {p.stem for p in (repo / f"results/ch6/per_image/generalisation/{model}").glob("*.csv")} == sets
-    assert json.loads((repo / "results/ch6/metrics/single_frame/t0.json").read_text())["_meta"]["input_offsets"] == [0]
+    assert json.loads((repo / "results/ch6/metrics/generalisation/single_frame.json").read_text())["_meta"][
+        "input_offsets"] == [0]
+    started = json.loads((repo / "runs/ch6/ours/model.json").read_text())["warm_start"]   # from the single-frame model
+    assert started["from"] == "runs/ch6/single_frame/model.safetensors" and started["loaded"] > started["kept"] > 0
     notebook = (repo / "results/ch6/ch6.ipynb").read_text()
     assert '"image/png"' in notebook and "fig:generalization_study" in notebook
     assert (repo / "results/ch6/figures/fig_generalization_study.png").is_file()

@@ -424,6 +424,7 @@ class Ch6VariantConfig(Section):
 
 
 GENERALISATION = "generalisation"   # results/ch6/{metrics,per_image}/generalisation/
+SINGLE_FRAME = "single_frame"       # ch6.single_frame, trained into runs/ch6/single_frame
 
 
 class Ch6GeneralisationConfig(Section):
@@ -456,17 +457,25 @@ class Ch6Config(Section):
     vae_samples: Annotated[int, Field(ge=2)]   # E2: samples per test image to measure whether hypotheses differ
     # each key names its result files and its stages' params (ch6.variants.KEY): no dots in it
     variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch6VariantConfig]
+    # the single-frame Swin model (k = 1, D(t)): fig:generalization_study's DepthFormer-like
+    # baseline, trained first (runs/ch6/single_frame); with warm_start every variant starts from the
+    # tensors of it that fit (cpu / smoke: the stand-in for the thesis's ImageNet Swin-T)
+    single_frame: Ch6VariantConfig
+    warm_start: bool
     generalisation: Ch6GeneralisationConfig
 
     @model_validator(mode="after")
     def _has_variants(self) -> "Ch6Config":
         if not self.variants:
             raise ValueError("variants must name at least one model")
-        if GENERALISATION in self.variants:
-            raise ValueError(f"variant name {GENERALISATION!r} is taken by the generalisation study's results")
-        missing = [v for v in self.generalisation.variants if v not in self.variants]
+        taken = {GENERALISATION: "the generalisation study's results", SINGLE_FRAME: "ch6.single_frame"}
+        for name in set(taken) & set(self.variants):
+            raise ValueError(f"variant name {name!r} is taken by {taken[name]}")
+        if self.single_frame.context != 1 or self.single_frame.targets != [0]:
+            raise ValueError("single_frame must see the present frame alone (context: 1) and output D(t) (targets: [0])")
+        missing = [v for v in self.generalisation.variants if v not in {*self.variants, SINGLE_FRAME}]
         if missing:
-            raise ValueError(f"generalisation.variants {missing} are not in ch6.variants")
+            raise ValueError(f"generalisation.variants {missing} are neither in ch6.variants nor {SINGLE_FRAME!r}")
         return self
 
     def context_of(self, variant: Ch6VariantConfig) -> int:
@@ -884,15 +893,17 @@ def _ch5(name: str) -> dict:
 
 
 def _ch6_variants() -> dict:
-    """tab:results-1's model, fig:ablations-chap6's E1-E3, fig:generalization_study's inference-only
-    and single-frame models."""
+    """tab:results-1's model, fig:ablations-chap6's E1-E3 and fig:generalization_study's inference-only model."""
     # scored: every step for tab:results-1; the ablations at t+5 (fig:ablations-chap6, forecasting),
     # the stereo variant also at t (tab:stdepth_staticVSdynamic)
     ours = dict(targets=[0, 1, 3, 5], context=None, state_predictor="shared", stereo=False, scored=[0, 1, 3, 5])
     return {"ours": ours, "e1_unshared": dict(ours, state_predictor="unshared", scored=[5]),
             "e2_vae": dict(ours, state_predictor="vae", scored=[5]), "e3_stereo": dict(ours, stereo=True, scored=[0, 5]),
-            "inference_only": dict(ours, targets=[0], scored=[0]),
-            "single_frame": dict(ours, targets=[0], scored=[0], context=1)}
+            "inference_only": dict(ours, targets=[0], scored=[0])}
+
+
+def _ch6_single_frame() -> dict:
+    return dict(targets=[0], context=1, state_predictor="shared", stereo=False, scored=[0])
 
 
 def _ch6_generalisation() -> dict:
@@ -905,7 +916,9 @@ def _ch6(name: str) -> dict:
     """Chapter 6. paper: the thesis (Swin-T, ST-block and state predictor of embedding 96, depth 2,
     heads [3, 6, 12, 24]; 6 epochs of batch 4, Adam 1e-4). cpu / smoke: the same structure, a
     narrower and shallower Swin from scratch; the pose network starts from the chapter-4
-    baseline's pose encoder (its pair kernels spread over the triplet)."""
+    baseline's pose encoder (its pair kernels spread over the triplet), and every variant from the
+    single-frame model trained first (``warm_start``: in 60 steps the four-frame models stay at
+    the constant map, the single-frame one does not)."""
     def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
                     log_every=log, num_workers=workers, device=device, deterministic=det)
@@ -919,7 +932,8 @@ def _ch6(name: str) -> dict:
         return dict(context=4, model=net, loss=_OBJECTIVE, train=train(4, 1e-4, 6 * 39_810 // 4, 5000, 100, 8,
                                                                       "auto", False),
                     precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup=0, vae_samples=8,
-                    variants=_ch6_variants(), generalisation=_ch6_generalisation())
+                    variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=False,
+                    generalisation=_ch6_generalisation())
     smoke = name == "smoke"
     net = dict(common, backbone="swin_tiny_patch4_window7_224", backbone_weights=None, embed_dim=16 if smoke else 32,
                depths=[1, 1, 1, 1] if smoke else [1, 1, 2, 1], heads=[1, 2, 4, 8], window=4,
@@ -932,7 +946,8 @@ def _ch6(name: str) -> dict:
     depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 60, 30, 5), 20)
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
-                variants=_ch6_variants(), generalisation=_ch6_generalisation())
+                variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=True,
+                generalisation=_ch6_generalisation())
 
 
 _EVAL_KITTI = dict(min_depth=1e-3, max_depth=80.0, crop="garg", median_scaling=True, gt="lidar", batch_size=8,

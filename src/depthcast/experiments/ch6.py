@@ -1,7 +1,8 @@
 """Chapter 6: STDepthFormer, video-to-video depth (thesis "Video-to-video future depth").
 
-Thin composition of the depth kit: each entry of ``ch6.variants`` (the full model, E1 unshared
-state predictor, E2 variational, E3 stereo-trained, the inference-only model) is trained on the
+Thin composition of the depth kit: the single-frame model ``ch6.single_frame`` and each entry of
+``ch6.variants`` (the full model, E1 unshared state predictor, E2 variational, E3 stereo-trained,
+the inference-only model; with ``ch6.warm_start`` started from the single-frame one) is trained on the
 Eigen-Zhou snippets of :func:`depthcast.data.sequences.ch6` (context ``t-3 .. t``, targets and
 their ``±1`` neighbours, so frames ``t-3 .. t+6``) by the generic :func:`~depthcast.training.fit`
 with the family's loss (:mod:`depthcast.depthkit.stdepth`), and each of its ``scored`` targets is
@@ -20,8 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
 
-from depthcast.config import Ch6Config, Ch6VariantConfig, Params
+from depthcast.config import SINGLE_FRAME, Ch6Config, Ch6VariantConfig, Params
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, split_index
 from depthcast.data.sequences import SnippetAugment, SnippetDataset, SnippetSpec, ch6
 from depthcast.depthkit.common import Objective, family_loss
@@ -29,7 +31,7 @@ from depthcast.depthkit.stdepth import STDepthFormer
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions
-from depthcast.training import fit
+from depthcast.training import WEIGHTS_NAME, fit
 
 RUNS = Path("runs/ch6")
 MODEL_INFO = "model.json"        # which variant a run dir holds (read by the loader)
@@ -40,9 +42,30 @@ class Ch6Error(UserError, ValueError):
 
 
 def variant_config(cfg: Ch6Config, name: str) -> Ch6VariantConfig:
+    """``ch6.variants[name]``, or ``ch6.single_frame`` for ``single_frame``."""
+    if name == SINGLE_FRAME:
+        return cfg.single_frame
     if name not in cfg.variants:
-        raise Ch6Error(f"unknown chapter-6 variant {name!r}; ch6.variants has {', '.join(cfg.variants)}")
+        raise Ch6Error(f"unknown chapter-6 variant {name!r}; ch6.variants has {', '.join(cfg.variants)} "
+                       f"(and {SINGLE_FRAME!r} is ch6.single_frame)")
     return cfg.variants[name]
+
+
+def warm_start(model: nn.Module, path: Path) -> dict[str, Any]:
+    """Start ``model`` from the tensors of a trained STDepthFormer's weights file that have its
+    names and shapes (from the single-frame model: the backbone, the spatio-temporal blocks'
+    projections and Swin weights, the decoder, the pose network). The rest keeps its
+    initialisation: the relative-position tables of the k-frame attention windows, the state
+    predictors."""
+    from safetensors.torch import load_file
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: the single-frame model to start from is not trained (run "
+                                f"train_ch6_single_frame first, or set ch6.warm_start: false)")
+    own = model.state_dict()
+    given = {k: v for k, v in load_file(path).items() if k in own and own[k].shape == v.shape}
+    model.load_state_dict(given, strict=False)
+    return {"from": str(path), "loaded": len(given), "kept": len(own) - len(given)}
 
 
 def snippet_spec(cfg: Ch6Config, variant: Ch6VariantConfig) -> SnippetSpec:
@@ -69,20 +92,25 @@ def training_set(params: Params, spec: SnippetSpec) -> SnippetDataset:
                           load_stereo=frames.stereo if spec.stereo else None)
 
 
-def train(params: Params, name: str, run_dir: Path | None = None) -> dict[str, Any]:
-    """Train variant ``name`` of ``ch6.variants`` into ``runs/ch6/<name>``; returns fit's metrics."""
+def train(params: Params, name: str, run_dir: Path | None = None, single_frame: Path = RUNS / SINGLE_FRAME
+          ) -> dict[str, Any]:
+    """Train variant ``name`` of ``ch6.variants`` (or the single-frame model) into ``runs/ch6/<name>``;
+    with ``ch6.warm_start`` a variant starts from the single-frame model in ``single_frame``.
+    Returns fit's metrics."""
     cfg = params.ch6
     variant = variant_config(cfg, name)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)   # the initial weights
     model = build_model(params, variant)
+    started = warm_start(model, Path(single_frame) / WEIGHTS_NAME) if cfg.warm_start and name != SINGLE_FRAME else None
     spec = snippet_spec(cfg, variant)
     objective = Objective(spec, ObjectiveOptions.from_config(cfg.loss), cfg.precision, cfg.automask_warmup)
     run_dir = Path(run_dir or RUNS / name)
     run_dir.mkdir(parents=True, exist_ok=True)
     rank0 = int(os.environ.get("RANK", "0")) == 0
     if rank0:
-        atomic_write_json(run_dir / MODEL_INFO, {"variant": name, "data": "kitti", **variant.model_dump()})
+        atomic_write_json(run_dir / MODEL_INFO, {"variant": name, "data": "kitti", **variant.model_dump(),
+                                                 "warm_start": started})
     decay_at = max(1, round(cfg.lr_decay_at * cfg.train.max_steps))
     loss = family_loss(model, objective)
     start = time.perf_counter()
