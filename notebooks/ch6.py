@@ -353,7 +353,7 @@ GEN_NAMES = {"inference_only": "Ours, inference only (k=4)", "single_frame": "Si
 gen = {m: metrics_of(f"generalisation/{m}") for m in GEN_MODELS}
 if all(gen.values()):
     sets = list(gen[GEN_MODELS[0]]["sets"])
-    fig, ax = plt.subplots(figsize=(8.5, 3.4))
+    fig, ax = plt.subplots(figsize=(10, 3.4))
     width = 0.8 / len(GEN_MODELS)
     for j, m in enumerate(GEN_MODELS):
         ivs = [bootstrap_mean(image_values(f"generalisation/{m}/{name}").to_numpy()) for name in sets]
@@ -367,7 +367,7 @@ if all(gen.values()):
     ax.set_xticks(range(len(sets)), [name.replace("_", "\n", 1) for name in sets])
     ax.set_ylabel("Abs Rel")
     ax.set_title("Generalisation without retraining (measured)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     show(fig, "fig:generalization_study")
     reported = {**gen, **({"constant": floor} if floor else {})}
     rows = [{"model": GEN_NAMES.get(m, m), "set": name, "images": v["n_images"], **row_of(v, cols=ERRORS)}
