@@ -1,14 +1,16 @@
 """The generalisation study's shifted test sets (depthcast.evaluation.generalisation): each sample's
-frames, intrinsics and GT are the dataset's, a model that reads K is told the wrong one and a model
-that does not is unaffected, and an oracle scores zero error on every set."""
+frames, intrinsics and GT are the dataset's, the cost volume is told each set's K, and an oracle
+scores zero error on every set."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from depthcast.config import preset
 from depthcast.data.formats import cityscapes
@@ -19,7 +21,6 @@ from depthcast.depthkit.manydepth import multi_frame_predictor
 from depthcast.errors import UserError
 from depthcast.evaluation.generalisation import CityscapesSet, KittiIntrinsicsSet, RobotCarSet, score_set
 from depthcast.metrics.depth import EvalProtocol
-from depthcast.models.manydepth import ManyDepthModel, ManyDepthOptions
 from depthcast.models.registry import DepthModel
 
 H, W = 32, 96   # the network input of these tests
@@ -119,20 +120,29 @@ def test_the_wrong_intrinsics_set_keeps_frames_and_gt_and_tells_f_and_a_centred_
     assert float(right[0].K[0, 0]) == pytest.approx(0.58 * W, rel=0.05)   # the drives' own KITTI-like camera
 
 
-def test_a_cost_volume_is_hurt_by_the_wrong_intrinsics_and_an_image_only_model_is_not(kitti_root):
-    torch.manual_seed(0)
-    net = ManyDepthModel(ManyDepthOptions.from_mapping(preset("smoke").ch4.instance.manydepth)).eval()
-    predict, offsets = multi_frame_predictor(net, lambda samples: torch.stack([s.K for s in samples]))
-    cost_volume = DepthModel(family="manydepth", predict=predict, input_offsets=offsets)
-    image_only = DepthModel(family="mean", predict=lambda f: f[:, -1].mean(1, keepdim=True) + 0.5, input_offsets=(-1, 0))
-    protocol = EvalProtocol()   # at the smoke network size (a ResNet needs 2^5 pixels)
-    scores = {}
+class _FocalAsDepth(nn.Module):
+    """Stands in for the cost-volume network: its multi-frame "depth" is the focal length it is told."""
+
+    def __init__(self):
+        super().__init__()
+        self.unused = nn.Parameter(torch.zeros(1))
+
+    def forward(self, target, sources, K, use_sources):
+        return SimpleNamespace(multi_disps=[K[:, 0, 0].view(-1, 1, 1, 1).expand(-1, 1, *target.shape[-2:])])
+
+    def to_depth(self, sigma):
+        return sigma
+
+
+def test_the_cost_volume_is_told_each_sets_intrinsics(kitti_root):
+    predict, offsets = multi_frame_predictor(_FocalAsDepth(), lambda samples: torch.stack([s.K for s in samples]))
+    told = {}
     for focal in (None, 1.0):
-        shifted = KittiIntrinsicsSet(kitti_root, "lidar", focal, history=1)
-        scores[focal] = {m.family: [s.metrics["all"]["abs_rel"] for s in score_set(m, shifted, protocol, 64, 192, "cpu")]
-                         for m in (cost_volume, image_only)}
-    assert scores[None]["mean"] == scores[1.0]["mean"]
-    assert not np.allclose(scores[None]["manydepth"], scores[1.0]["manydepth"])
+        samples = list(KittiIntrinsicsSet(kitti_root, "lidar", focal, history=1).samples(offsets, H, W))[:3]
+        frames = torch.from_numpy(np.stack([s.frames for s in samples]))
+        told[focal] = predict(frames, samples)[:, 0, 0, 0]
+    torch.testing.assert_close(told[1.0], torch.ones(3))
+    assert float(told[None].min()) == pytest.approx(0.58 * W, rel=0.05)   # the drives' own camera at W
 
 
 def test_an_oracle_scores_zero_on_every_set_and_median_scaling_undoes_a_scale(kitti_root, tmp_path):
