@@ -17,7 +17,6 @@ import torch
 from depthcast import cli
 from depthcast.config import dump_params, preset, validate
 from depthcast.data.formats import kitti_raw, synth_gt
-from depthcast.data.synth.datasets import render_kitti
 from depthcast.evaluation import depth as ev
 from depthcast.evaluation import references
 from depthcast.metrics.depth import EvalProtocol
@@ -29,14 +28,7 @@ TOP_KEYS = {"all", "static", "dynamic", "per_category_mean", "ranges", "static_s
 
 # ----------------------------------------------------------------------------------- fixtures
 
-@pytest.fixture(scope="module")
-def smoke_root(tmp_path_factory) -> Path:
-    """The smoke preset's synthetic KITTI (what `prepare kitti` renders), in a tmp folder."""
-    root = tmp_path_factory.mktemp("kitti")
-    p = preset("smoke")
-    render_kitti(p.synth.kitti, root, p.synth.seed, workers=1)
-    return root
-
+# smoke_root: the smoke preset's synthetic KITTI (tests/conftest.py)
 
 def _params(root: Path, **eval_overrides):
     raw = preset("smoke").model_dump()

@@ -12,11 +12,8 @@ import pytest
 import torch
 from torch import nn
 
-from depthcast.config import preset
 from depthcast.data.formats import cityscapes
 from depthcast.data.formats.robotcar import RobotCarWriter
-from depthcast.data.kitti_frames import resize_image
-from depthcast.data.synth.datasets import render_kitti
 from depthcast.depthkit.manydepth import multi_frame_predictor
 from depthcast.errors import UserError
 from depthcast.evaluation.generalisation import CityscapesSet, KittiIntrinsicsSet, RobotCarSet, score_set
@@ -24,14 +21,6 @@ from depthcast.metrics.depth import EvalProtocol
 from depthcast.models.registry import DepthModel
 
 H, W = 32, 96   # the network input of these tests
-
-
-@pytest.fixture(scope="module")
-def kitti_root(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("kitti")
-    p = preset("smoke")
-    render_kitti(p.synth.kitti, root, p.synth.seed, workers=1)
-    return root
 
 
 def _frame(value: int, size=(24, 40)) -> np.ndarray:
@@ -106,9 +95,9 @@ def test_cityscapes_gt_is_the_disparity_depth_and_k_is_scaled_to_the_network(tmp
 
 
 # ------------------------------------------------------------------------------------------- KITTI
-def test_the_wrong_intrinsics_set_keeps_frames_and_gt_and_tells_f_and_a_centred_point(kitti_root):
-    right = list(KittiIntrinsicsSet(kitti_root, "lidar", None, history=1).samples((-1, 0), H, W))
-    wrong_set = KittiIntrinsicsSet(kitti_root, "lidar", 1.0, history=1)
+def test_the_wrong_intrinsics_set_keeps_frames_and_gt_and_tells_f_and_a_centred_point(smoke_root):
+    right = list(KittiIntrinsicsSet(smoke_root, "lidar", None, history=1).samples((-1, 0), H, W))
+    wrong_set = KittiIntrinsicsSet(smoke_root, "lidar", 1.0, history=1)
     wrong = list(wrong_set.samples((-1, 0), H, W))
     assert wrong_set.name == "kitti_f1" and wrong_set.crop == "garg" and len(wrong) == len(right) > 0
     for a, b in zip(right, wrong):
@@ -134,25 +123,25 @@ class _FocalAsDepth(nn.Module):
         return sigma
 
 
-def test_the_cost_volume_is_told_each_sets_intrinsics(kitti_root):
+def test_the_cost_volume_is_told_each_sets_intrinsics(smoke_root):
     predict, offsets = multi_frame_predictor(_FocalAsDepth(), lambda samples: torch.stack([s.K for s in samples]))
     told = {}
     for focal in (None, 1.0):
-        samples = list(KittiIntrinsicsSet(kitti_root, "lidar", focal, history=1).samples(offsets, H, W))[:3]
+        samples = list(KittiIntrinsicsSet(smoke_root, "lidar", focal, history=1).samples(offsets, H, W))[:3]
         frames = torch.from_numpy(np.stack([s.frames for s in samples]))
         told[focal] = predict(frames, samples)[:, 0, 0, 0]
     torch.testing.assert_close(told[1.0], torch.ones(3))
     assert float(told[None].min()) == pytest.approx(0.58 * W, rel=0.05)   # the drives' own camera at W
 
 
-def test_an_oracle_scores_zero_on_every_set_and_median_scaling_undoes_a_scale(kitti_root, tmp_path):
+def test_an_oracle_scores_zero_on_every_set_and_median_scaling_undoes_a_scale(smoke_root, tmp_path):
     _robotcar(tmp_path / "robotcar")
     camera = cityscapes.make_camera(fx=100.0, fy=101.0, u0=19.5, v0=11.5, baseline=0.2)
     disparity = np.full((24, 40), 2.0, np.float32)
     cityscapes.write_sample(tmp_path / "cs", "val", "synthcity", 0, 19, _frame(200), np.zeros((24, 40), np.uint8),
                             disparity=disparity, camera=camera)
     cityscapes.write_sequence_frame(tmp_path / "cs", "val", "synthcity", 0, 18, _frame(100))
-    sets = [KittiIntrinsicsSet(kitti_root, "lidar", 1.0, history=1), CityscapesSet(tmp_path / "cs", "val", history=1),
+    sets = [KittiIntrinsicsSet(smoke_root, "lidar", 1.0, history=1), CityscapesSet(tmp_path / "cs", "val", history=1),
             RobotCarSet(tmp_path / "robotcar", "rain", [0.768, 1.024, 0.5, 0.5], history=1)]
     protocol = EvalProtocol()
     oracle = _oracle()

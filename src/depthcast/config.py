@@ -399,8 +399,8 @@ class Ch6VariantConfig(Section):
     ``targets``: the depth states output (thesis {0, 1, 3, 5}; the inference-only model [0]);
     ``state_predictor``: ``shared`` (thesis), ``unshared`` (E1), ``vae`` (E2); ``stereo`` (E3):
     each target warped from the rig's other camera with the known extrinsics, no pose network;
-    ``context``: the variant's own k (null: ``ch6.context``); 1 is the single-frame Swin depth
-    model (DepthFormer-like) of fig:generalization_study, the same network seeing the present only.
+    ``context``: the variant's own k (null: ``ch6.context``); 1 for ``ch6.single_frame``, the
+    single-frame Swin model (DepthFormer-like) of fig:generalization_study.
     """
 
     targets: Annotated[list[NonNegativeInt], Field(min_length=1)]
@@ -436,7 +436,7 @@ class Ch6GeneralisationConfig(Section):
     variants: Annotated[list[str], Field(min_length=1)]   # ch6 variants compared (inference-only, single-frame)
     cityscapes_split: Literal["train", "val", "test"]
     focal_px: PositiveFloat             # the wrong focal length, in pixels of the network input (thesis f = 1)
-    weather: Annotated[list[str], Field(min_length=1)]    # RobotCar conditions (traversals.csv), test role
+    weather: Annotated[list[str], Field(min_length=1)]    # RobotCar conditions, as each traversal's condition.txt names it
     # RobotCar's normalised intrinsics fx/W, fy/H, cx/W, cy/H: the dataset keeps its camera models
     # apart from the images (the SDK's models/); the stand-in renders with the Bumblebee XB3 centre's
     robotcar_intrinsics: Annotated[list[PositiveFloat], Field(min_length=4, max_length=4)]
@@ -469,8 +469,8 @@ class Ch6Config(Section):
         if not self.variants:
             raise ValueError("variants must name at least one model")
         taken = {GENERALISATION: "the generalisation study's results", SINGLE_FRAME: "ch6.single_frame"}
-        for name in set(taken) & set(self.variants):
-            raise ValueError(f"variant name {name!r} is taken by {taken[name]}")
+        if clash := sorted(set(taken) & set(self.variants)):
+            raise ValueError(f"variant name {clash[0]!r} is taken by {taken[clash[0]]}")
         if self.single_frame.context != 1 or self.single_frame.targets != [0]:
             raise ValueError("single_frame must see the present frame alone (context: 1) and output D(t) (targets: [0])")
         missing = [v for v in self.generalisation.variants if v not in {*self.variants, SINGLE_FRAME}]

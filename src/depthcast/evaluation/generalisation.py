@@ -25,6 +25,7 @@ protocol (:func:`depthcast.evaluation.depth.score_image`: median scaling per ima
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from itertools import islice
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -182,12 +183,11 @@ def score_set(model, shifted: ShiftedSet, protocol: EvalProtocol, height: int, w
     protocol = replace(protocol, crop=shifted.crop, median_scaling=protocol.median_scaling and model.median_scaling)
     pass_entries = _accepts_entries(model.predict)
     scores: list[ImageScore] = []
-    batch: list[Sample] = []
-
-    def flush() -> None:
+    samples = shifted.samples(tuple(model.input_offsets), height, width)
+    while batch := list(islice(samples, batch_size)):
         frames = torch.from_numpy(np.stack([s.frames for s in batch])).to(device)
         with torch.inference_mode():
-            out = model.predict(frames, entries=list(batch)) if pass_entries else model.predict(frames)
+            out = model.predict(frames, entries=batch) if pass_entries else model.predict(frames)
         for s, d in zip(batch, _check_prediction(out, len(batch), model.family)[:, 0]):
             gt = torch.from_numpy(np.asarray(s.gt, dtype=np.float32))
             try:
@@ -198,14 +198,6 @@ def score_set(model, shifted: ShiftedSet, protocol: EvalProtocol, height: int, w
             scores.append(score)
         if progress is not None:
             progress(len(batch))
-        batch.clear()
-
-    for sample in shifted.samples(tuple(model.input_offsets), height, width):
-        batch.append(sample)
-        if len(batch) == batch_size:
-            flush()
-    if batch:
-        flush()
     if not scores:
         raise EvaluationError(f"{shifted.name}: no sample to score")
     return scores

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from depthcast.config import Ch6VariantConfig, Params
+from depthcast.config import SINGLE_FRAME, Ch6VariantConfig, Params
 from depthcast.data.kitti_frames import TEST_SPLIT, KittiFrames, split_index
 from depthcast.data.sequences import SnippetDataset, SnippetSpec, context_offsets
 from depthcast.depthkit.stdepth import STDepthFormer, stdepth_predictor
@@ -37,7 +37,8 @@ def load_model(params: Params, name: str, run_dir: Path | None = None) -> tuple[
     run_dir = Path(run_dir or RUNS / name)
     info_path, weights = run_dir / MODEL_INFO, run_dir / WEIGHTS_NAME
     if not info_path.is_file() or not weights.is_file():
-        raise FileNotFoundError(f"{run_dir}: no trained chapter-6 model (run train_ch6@{name} first)")
+        stage = "train_ch6_single_frame" if name == SINGLE_FRAME else f"train_ch6@{name}"
+        raise FileNotFoundError(f"{run_dir}: no trained chapter-6 model (run {stage} first)")
     info = json.loads(info_path.read_text())
     variant = Ch6VariantConfig(**{k: info[k] for k in Ch6VariantConfig.model_fields})
     model = build_model(params, variant, weights=False)
