@@ -1214,6 +1214,7 @@ stages:
         - ch6.augment
         - ch6.automask_warmup
         - ch6.warm_start
+        - ch6.stereo_scale
         - ch6.variants.${key}
       outs:
         - runs/ch6/${key}

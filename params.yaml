@@ -585,8 +585,8 @@ ch6:
     batch_size: 4
     lr: 0.0002
     weight_decay: 0.0
-    max_steps: 60
-    checkpoint_every: 30
+    max_steps: 40
+    checkpoint_every: 20
     log_every: 5
     num_workers: 0
     device: cpu
@@ -595,7 +595,7 @@ ch6:
   threads: 2
   lr_decay_at: 0.75
   augment: true
-  automask_warmup: 20
+  automask_warmup: 13
   vae_samples: 4
   variants:
     ours:
@@ -663,6 +663,11 @@ ch6:
     scored:
     - 0
   warm_start: true
+  stereo_scale:
+    low: 1.0
+    high: 1024.0
+    candidates: 31
+    snippets: 8
   generalisation:
     variants:
     - inference_only

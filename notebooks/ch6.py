@@ -210,6 +210,50 @@ ax.set_title("Error per predicted state")
 show(fig, "fig:ch6_error_per_step")
 
 # %% [markdown]
+# **Why the error does or does not grow** (not in the thesis). Three checks per step n: is the
+# state predictor used (how far the median-normalised map D(t+n) moves from D(t), from the
+# evaluation's `horizon.json`), does each target's term reach the loss (its training loss,
+# mean of the last quarter of the logged steps), and how much error the horizon adds at all:
+# the model's own D(t) scored against the GT of t+n (the present depth reused as the forecast),
+# paired with the forecast per test frame (< 0: the forecast beats the reused present).
+
+# %%
+horizon_path = RESULTS / CHAPTER / "metrics" / "ours" / "horizon.json"
+horizon = json.loads(horizon_path.read_text()) if horizon_path.is_file() else None
+if horizon is None:
+    note(f"{horizon_path} is missing: the map-change column is left out (run evaluate_ch6@ours).")
+
+
+def late_loss(run: str, name: str) -> float:
+    """Mean of the last quarter of a logged training curve (NaN if it was not logged)."""
+    path = RUNS / CHAPTER / run / "dvclive" / "plots" / "metrics" / "train" / f"{name}.tsv"
+    if not path.is_file():
+        return np.nan
+    values = pd.read_csv(path, sep="\t")[name]
+    return float(values.iloc[-max(1, len(values) // 4):].mean())
+
+
+rows = []
+for n in STEPS:
+    forecast = row_of(metrics_of(f"ours/t{n}"))["abs_rel"]
+    reused = forecast if n == 0 else row_of(metrics_of(f"ours/t0_as_t{n}"))["abs_rel"]
+    iv = None if n == 0 else paired((CHAPTER, f"ours/t{n}"), (CHAPTER, f"ours/t0_as_t{n}"))
+    change = 0.0 if n == 0 else (horizon or {}).get("relative_change_from_t", {}).get(str(n), np.nan)
+    rows.append({"predicted": STEPS[n], "AbsRel of D(t+n)": forecast, "AbsRel of D(t) reused": reused,
+                 "forecast − reused": iv.effect if iv else np.nan, "95 % low": iv.low if iv else np.nan,
+                 "95 % high": iv.high if iv else np.nan, "map change from D(t) [%]": 100 * change,
+                 "training loss of the target": late_loss("ours", f"target_{n}")})
+horizon_table = pd.DataFrame(rows)
+table(horizon_table, "tab:ch6_horizon",
+      f"Each state against the GT of its frame, beside the same model's D(t) scored against that GT; the paired "
+      f"per-image difference with its 95 % bootstrap interval; the mean relative change of the median-normalised map "
+      f"from D(t); the target's photometric term in training (last quarter of the logged steps). Measured: {SETUP}. "
+      f"Not in the thesis.")
+if horizon is not None:
+    steps_change = ", ".join(f"{k}: {100 * v:.1f} %" for k, v in horizon["relative_change_from_previous"].items())
+    display(Markdown(f"Map change between consecutive scored states: {steps_change}."))
+
+# %% [markdown]
 # ## tab:stdepth_staticVSdynamic — static and dynamic points at t
 #
 # D(t) of STDepthFormer and of its stereo-trained variant (E3: each target warped from the rig's
@@ -240,12 +284,21 @@ dyn = [f"- {name} − Ours + stereo on dynamic points: {fmt_iv(paired((ch, key),
 display(Markdown("Paired per-image AbsRel differences on the dynamic points (> 0: the stereo variant lower; C6.3):\n"
                  + "\n".join(dyn)))
 scale = image_values("e3_stereo/t0_median_scaled", "all", "scale")
+stereo_info = RUNS / CHAPTER / "e3_stereo" / "model.json"
+searched = json.loads(stereo_info.read_text()).get("stereo_scale") if stereo_info.is_file() else None
 if scale is not None:
     display(Markdown(f"**The stereo variant's scale:** the median-scaling factor GT / prediction that the same model "
                      f"would get, per test image: median {scale.median():.3f} (5–95 %: {scale.quantile(0.05):.3f}–"
                      f"{scale.quantile(0.95):.3f}; 1 = metric). Its AbsRel with median scaling: "
                      f"{row_of(metrics_of('e3_stereo/t0_median_scaled'))['abs_rel']:.3f}, without: "
-                     f"{row_of(metrics_of('e3_stereo/t0'))['abs_rel']:.3f}."))
+                     f"{row_of(metrics_of('e3_stereo/t0'))['abs_rel']:.3f}. Its depth is read in its training range "
+                     f"[{params.ch6.model.min_depth}, {params.ch6.model.max_depth}] m, where it learned metres (the "
+                     f"median-scaled models use the thesis's [{params.ch6.model.eval_min_depth}, "
+                     f"{params.ch6.model.max_depth}])."
+                     + (f" Warm-started from the monocular single-frame model, it was given the depth factor "
+                        f"{searched['factor']:.1f} before training, the one of {len(searched['candidates'])} candidates "
+                        f"with the lowest stereo photometric error on {params.ch6.stereo_scale.snippets} training "
+                        f"snippets (no GT; depthkit.stdepth.fit_stereo_scale)." if searched else "")))
 
 # %% [markdown]
 # ## fig:ablations-chap6 — E1, E2, E3 against the full model at t+5

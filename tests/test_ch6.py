@@ -4,6 +4,8 @@ paper preset's network at 192x640."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -256,6 +258,63 @@ def test_the_stereo_variant_needs_stereo_snippets_and_the_objective_its_targets(
         family_loss(model, Objective(spec))(model, batch)
     with pytest.raises(ValueError, match="model outputs"):
         family_loss(_model(), Objective(ch6((0, 1))))(_model(), {**batch, "image": batch["image"][:, :6]})
+
+
+def test_the_stereo_scale_search_finds_the_factor_of_a_plane_and_builds_it_into_the_decoder():
+    """A fronto-parallel plane at 10 m seen by a rig of baseline 0.54 m (the right image is the
+    left one shifted by f b / Z = 4 px); the stereo model's heads give a constant depth of 10/8 m.
+    The search must pick 8 of the candidates and leave the model predicting 10 m."""
+    from depthcast.depthkit.stdepth import fit_stereo_scale, predict_states, scaled_sigmoid
+
+    model = _model("e3_stereo")
+    z, factor, baseline, disparity = 10.0, 8.0, 0.54, 4
+    a, b = 1 / model.min_depth - 1 / model.max_depth, 1 / model.max_depth
+    sigma_true = torch.tensor((1 / z - b) / a)            # the sigmoid of 10 m ...
+    # ... and the one that scaled_sigmoid(., 8) takes to it: the heads' start
+    start = torch.sigmoid(torch.logit(sigma_true) + np.log(factor))
+    torch.testing.assert_close(scaled_sigmoid(start, factor), sigma_true)
+    with torch.no_grad():
+        for head in model.decoder.heads:
+            head.conv.weight.zero_()
+            head.conv.bias.fill_(float(torch.logit(start)))
+    torch.manual_seed(0)   # a smooth texture, so that neighbouring factors misalign visibly
+    left = torch.nn.functional.interpolate(torch.rand(1, 3, 16, 48), size=(64, 192), mode="bilinear")
+    right = torch.roll(left, shifts=-disparity, dims=-1)   # x_right = x_left - f b / Z
+    spec = dataclasses.replace(ch6(), stereo=True)
+    n = len(spec.targets)
+    T = torch.eye(4).repeat(1, n, 1, 1)
+    T[..., 0, 3] = -baseline                               # left-camera points in the right camera
+    K = torch.tensor([[disparity * z / baseline, 0, 96], [0, disparity * z / baseline, 32], [0, 0, 1]])[None]
+    batch = {"image": left[:, None].repeat(1, len(spec.offsets), 1, 1, 1), "K": K,
+             "stereo_image": right[:, None].repeat(1, n, 1, 1, 1), "stereo_T": T}
+    loss = family_loss(model, Objective(spec, ObjectiveOptions(scales=1)))
+    result = fit_stereo_scale(model, loss, [batch], [2.0, 4.0, 8.0, 16.0, 32.0])
+    assert result["factor"] == 8.0, result
+    depth = predict_states(model, batch["image"][:, :4], model.min_depth)
+    torch.testing.assert_close(depth[0], torch.full_like(depth[0], z), rtol=1e-4, atol=0)
+    with pytest.raises(ValueError, match="stereo"):
+        fit_stereo_scale(_model(), loss, [batch], [1.0])
+
+
+def test_the_evaluation_runs_the_network_once_for_all_its_states():
+    from depthcast.depthkit.stdepth import stdepth_predictor
+    from depthcast.experiments.ch6_evaluation import StateCache
+
+    model = _model()
+    calls = []
+    model.register_forward_hook(lambda *_: calls.append(1))
+    cache = StateCache(model, NET.eval_min_depth)
+    context = torch.rand(2, 4, 3, 64, 192)
+    got = {t: cache.predictor(t)(context) for t in (0, 1, 3, 5)}
+    assert len(calls) == 1
+    cache.predictor(0)(context.clone())                    # the same pixels: no new pass
+    assert len(calls) == 1
+    cache.predictor(0)(torch.rand(2, 4, 3, 64, 192))       # another batch: a pass of its own
+    assert len(calls) == 2
+    for t, depth in got.items():
+        torch.testing.assert_close(depth, stdepth_predictor(model, t, NET.eval_min_depth)(context))
+    with pytest.raises(ValueError, match="states"):
+        cache.predictor(2)
 
 
 def test_bad_chapter_6_parameters_are_refused_with_the_key():

@@ -442,6 +442,27 @@ class Ch6GeneralisationConfig(Section):
     robotcar_intrinsics: Annotated[list[PositiveFloat], Field(min_length=4, max_length=4)]
 
 
+class Ch6StereoScaleConfig(Section):
+    """E3 warm-started from the monocular single-frame model: the depth factors tried before
+    training, geometrically spaced from ``low`` to ``high``, each scored by the stereo photometric
+    error over the first ``snippets`` training snippets (``depthcast.depthkit.stdepth.fit_stereo_scale``)."""
+
+    low: PositiveFloat
+    high: PositiveFloat
+    candidates: Annotated[int, Field(ge=2)]
+    snippets: PositiveInt
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Ch6StereoScaleConfig":
+        if not self.low < self.high:
+            raise ValueError(f"low ({self.low}) must be below high ({self.high})")
+        return self
+
+    def factors(self) -> list[float]:
+        ratio = (self.high / self.low) ** (1.0 / (self.candidates - 1))
+        return [self.low * ratio ** i for i in range(self.candidates)]
+
+
 class Ch6Config(Section):
     """Chapter 6: STDepthFormer, video-to-video depth (experiments/ch6.py)."""
 
@@ -462,6 +483,7 @@ class Ch6Config(Section):
     # tensors of it that fit (cpu / smoke: the stand-in for the thesis's ImageNet Swin-T)
     single_frame: Ch6VariantConfig
     warm_start: bool
+    stereo_scale: Ch6StereoScaleConfig   # read when a stereo variant is warm-started
     generalisation: Ch6GeneralisationConfig
 
     @model_validator(mode="after")
@@ -912,13 +934,19 @@ def _ch6_generalisation() -> dict:
                 weather=["overcast", "rain", "snow"], robotcar_intrinsics=[0.768, 1.024, 0.5, 0.5])
 
 
+# factors 1 .. 1024, 1.26 apart (the warm start's monocular depth is ~1/100 of metres on the synthetic
+# street); 8 snippets: two batches
+_STEREO_SCALE = dict(low=1.0, high=1024.0, candidates=31, snippets=8)
+
+
 def _ch6(name: str) -> dict:
     """Chapter 6. paper: the thesis (Swin-T, ST-block and state predictor of embedding 96, depth 2,
     heads [3, 6, 12, 24]; 6 epochs of batch 4, Adam 1e-4). cpu / smoke: the same structure, a
     narrower and shallower Swin from scratch; the pose network starts from the chapter-4
     baseline's pose encoder (its pair kernels spread over the triplet), and every variant from the
-    single-frame model trained first (``warm_start``: in 60 steps the four-frame models stay at
-    the constant map, the single-frame one does not)."""
+    single-frame model trained first (``warm_start``: in 60 steps from scratch the four-frame
+    models stay at the constant map, the single-frame one does not; the stereo variant then first
+    gets its metric scale, ``stereo_scale``)."""
     def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
                     log_every=log, num_workers=workers, device=device, deterministic=det)
@@ -933,7 +961,7 @@ def _ch6(name: str) -> dict:
                                                                       "auto", False),
                     precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup=0, vae_samples=8,
                     variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=False,
-                    generalisation=_ch6_generalisation())
+                    stereo_scale=_STEREO_SCALE, generalisation=_ch6_generalisation())
     smoke = name == "smoke"
     net = dict(common, backbone="swin_tiny_patch4_window7_224", backbone_weights=None, embed_dim=16 if smoke else 32,
                depths=[1, 1, 1, 1] if smoke else [1, 1, 2, 1], heads=[1, 2, 4, 8], window=4,
@@ -941,12 +969,14 @@ def _ch6(name: str) -> dict:
                st_window=2 if smoke else 4,
                decoder_channels=[16, 32, 64, 128, 256], pose_encoder="resnet18", pose_weights=TRUNK_POSE_WEIGHTS,
                pose_width=64 if smoke else 256)
-    # cpu: 60 steps of batch 4 (~1.9 s a step for the full model on two threads) keep the chapter's five
-    # trainings and its evaluations near the 13-minute budget; the first third without the auto-mask
-    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 60, 30, 5), 20)
+    # cpu: 40 steps of batch 4 (~1.9 s a step for the full model on two threads) keep the chapter's six
+    # trainings and its evaluations within the 13-minute budget (60 steps: 14.8 min); the first third
+    # without the auto-mask
+    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 40, 20, 5), 13)
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
                 variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=True,
+                stereo_scale=_STEREO_SCALE | (dict(candidates=5, snippets=2) if smoke else {}),
                 generalisation=_ch6_generalisation())
 
 

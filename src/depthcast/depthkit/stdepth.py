@@ -10,9 +10,16 @@ from ``I_{tgt-1}`` and ``I_{tgt+1}`` with ``D_tgt`` and the triplet's two poses,
 reprojection, auto-mask, edge-aware smoothness over 4 scales, summed over the targets
 (:func:`depthcast.losses.reprojection.multi_target_loss`). E3 (stereo) warps each target from the
 rig's other camera with the known extrinsics instead; E2 adds ``kl_weight`` times the latent's KL.
+
+:func:`fit_stereo_scale` gives a stereo model warm-started from a monocular one its metric scale
+before training (from the stereo photometric error alone, no GT).
 """
 
 from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Sequence
 
 import torch
 from torch import nn
@@ -50,8 +57,9 @@ class STDepthFormer(nn.Module):
         self.decoder = DepthDecoder(channels, cfg.decoder_channels, scales=4, reductions=reductions)
         self.pose = None if variant.stereo else TripletPoseNet(cfg.pose_encoder, cfg.pose_weights, cfg.pose_width)
 
-    def to_depth(self, sigma: torch.Tensor) -> torch.Tensor:
-        return sigmoid_to_depth(sigma, self.min_depth, self.max_depth)
+    def to_depth(self, sigma: torch.Tensor, min_depth: float | None = None) -> torch.Tensor:
+        """The decoder's sigmoid map as depth in ``[min_depth, max_depth]`` (default: the training range's)."""
+        return sigmoid_to_depth(sigma, self.min_depth if min_depth is None else min_depth, self.max_depth)
 
     def forward(self, context: torch.Tensor) -> dict[int, list[torch.Tensor]]:
         if context.ndim != 5 or context.shape[1] != self.context or context.shape[2] != 3:
@@ -78,6 +86,19 @@ class SpatioTemporalLoss(FamilyLoss):
     """
 
     def loss(self, model: nn.Module, batch: Batch):
+        net = unwrap(model)
+        loss, logs = multi_target_loss(self.views(model, batch), batch["K"], net.to_depth, self.options())
+        # each target's term as "target_<tgt>" (fit's curves nest "a/b" under "a", and "loss" is taken)
+        targets = self.objective.spec.targets
+        logs = {(f"target_{targets[int(k[5:])]}" if k.startswith("loss/") else k): v for k, v in logs.items()}
+        kl = net.rollout.take_kl()
+        if kl is not None:
+            loss = loss + net.kl_weight * kl
+            logs = {**logs, "kl": kl.detach()}
+        return loss, logs
+
+    def views(self, model: nn.Module, batch: Batch) -> list[TargetView]:
+        """Every target's :class:`TargetView`: the networks' forward pass (depth, and poses when monocular)."""
         spec, net = self.objective.spec, unwrap(model)
         images = batch["image"]
         aug = batch.get("image_aug", images)
@@ -109,25 +130,67 @@ class SpatioTemporalLoss(FamilyLoss):
                                  pair_to_source_target(axis_angle[rows, 1], translation[rows, 1], False)], dim=1)
                 views.append(TargetView(images[:, spec.position(tgt)], images[:, list(spec.source_positions(tgt))],
                                         [d.float() for d in disps[tgt]], T))
-        loss, logs = multi_target_loss(views, batch["K"], net.to_depth, self.options())
-        # each target's term as "target_<tgt>" (fit's curves nest "a/b" under "a", and "loss" is taken)
-        logs = {(f"target_{spec.targets[int(k[5:])]}" if k.startswith("loss/") else k): v for k, v in logs.items()}
-        kl = net.rollout.take_kl()
-        if kl is not None:
-            loss = loss + net.kl_weight * kl
-            logs = {**logs, "kl": kl.detach()}
-        return loss, logs
+        return views
+
+
+def scaled_sigmoid(sigma: torch.Tensor, factor: float) -> torch.Tensor:
+    """The sigmoid map whose logits are lowered by ``ln factor``: ``sigma / (sigma + (1 - sigma) factor)``.
+
+    Where the disparity ``a sigma + b`` is far above its floor ``b`` (``sigma`` small), this
+    divides it by ``factor``, so the depth is multiplied by it, while the map keeps its range.
+    """
+    return sigma / (sigma + (1.0 - sigma) * factor)
+
+
+def fit_stereo_scale(model: STDepthFormer, loss: SpatioTemporalLoss, batches: Iterable[Batch],
+                     candidates: Sequence[float]) -> dict[str, float | list[float]]:
+    """Give a stereo model warm-started from a monocular one its metric scale, before training.
+
+    A stereo model (E3) learns metric depth from the rig's known baseline, but one warm-started
+    from a monocular model starts at that model's arbitrary scale (on the synthetic street about
+    1/100 of metres): its warps land far from the true correspondences, and training does not
+    recover (measured: the depth maps flatten instead). Each candidate factor's depth
+    (:func:`scaled_sigmoid` of the warm-started maps) is scored by the stereo photometric error
+    over the views of ``batches`` (plain minimum reprojection, no auto-mask: the mask would hide
+    the pixels a wrong scale misplaces); no GT is read. The best factor is then built into the
+    decoder: every sigmoid head's bias is lowered by its log, which maps the same features to
+    that depth. Returns the factor and every candidate's error.
+    """
+    net = unwrap(model)
+    if net.pose is not None:
+        raise ValueError("fit_stereo_scale is for a stereo-trained STDepthFormer (no pose network)")
+    options = dataclasses.replace(loss.objective.options, automask=False)
+    errors = torch.zeros(len(candidates))
+    was_training = net.training
+    net.eval()
+    with torch.no_grad():
+        for batch in batches:
+            views = loss.views(model, batch)
+            for i, factor in enumerate(candidates):
+                scaled = [dataclasses.replace(v, disps=[scaled_sigmoid(d, factor) for d in v.disps]) for v in views]
+                errors[i] += multi_target_loss(scaled, batch["K"], net.to_depth, options)[1]["photometric"]
+        best = float(candidates[int(errors.argmin())])
+        for head in net.decoder.heads:   # the sigmoid heads' logits (DepthDecoder, as its initial_sigmoid)
+            head.conv.bias -= math.log(best)
+    net.train(was_training)
+    return {"factor": best, "candidates": [float(c) for c in candidates], "photometric": errors.tolist()}
+
+
+def predict_states(model: STDepthFormer, frames: torch.Tensor, min_depth: float) -> dict[int, torch.Tensor]:
+    """``context (B, k, 3, H, W) -> {tgt: D_{t+tgt} (B, 1, H, W)}``, every state from one forward
+    pass: the full-resolution heads as depth in ``[min_depth, max_depth]`` (the thesis's evaluation
+    range, 0.5 .. 100)."""
+    device = next(model.parameters()).device
+    with torch.no_grad():
+        return {t: model.to_depth(d[0].float(), min_depth) for t, d in model(frames.to(device)).items()}
 
 
 def stdepth_predictor(model: STDepthFormer, target: int, min_depth: float):
-    """``context (B, k, 3, H, W) -> D_{t+target} (B, 1, H, W)`` from the full-resolution head, the
-    sigmoid mapped to ``[min_depth, max_depth]`` (the thesis's evaluation range, 0.5 .. 100)."""
+    """``context -> D_{t+target}`` of :func:`predict_states`."""
     if target not in model.targets:
         raise ValueError(f"this STDepthFormer outputs the states {model.targets}, not {target}")
-    device = next(model.parameters()).device
 
     def predict(frames: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            return sigmoid_to_depth(model(frames.to(device))[target][0].float(), min_depth, model.max_depth)
+        return predict_states(model, frames, min_depth)[target]
 
     return predict

@@ -27,7 +27,7 @@ from depthcast.config import SINGLE_FRAME, Ch6Config, Ch6VariantConfig, Params
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, split_index
 from depthcast.data.sequences import SnippetAugment, SnippetDataset, SnippetSpec, ch6
 from depthcast.depthkit.common import Objective, family_loss
-from depthcast.depthkit.stdepth import STDepthFormer
+from depthcast.depthkit.stdepth import STDepthFormer, fit_stereo_scale
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions
@@ -92,10 +92,19 @@ def training_set(params: Params, spec: SnippetSpec) -> SnippetDataset:
                           load_stereo=frames.stereo if spec.stereo else None)
 
 
+def first_batches(dataset: SnippetDataset, snippets: int, batch_size: int) -> list[dict[str, Any]]:
+    """The dataset's first ``snippets`` samples, collated in batches of ``batch_size``."""
+    from torch.utils.data import default_collate
+
+    items = [dataset[i] for i in range(min(snippets, len(dataset)))]
+    return [default_collate(items[i:i + batch_size]) for i in range(0, len(items), batch_size)]
+
+
 def train(params: Params, name: str, run_dir: Path | None = None, single_frame: Path = RUNS / SINGLE_FRAME
           ) -> dict[str, Any]:
     """Train variant ``name`` of ``ch6.variants`` (or the single-frame model) into ``runs/ch6/<name>``;
-    with ``ch6.warm_start`` a variant starts from the single-frame model in ``single_frame``.
+    with ``ch6.warm_start`` a variant starts from the single-frame model in ``single_frame`` (a
+    stereo one then first gets its metric scale, :func:`~depthcast.depthkit.stdepth.fit_stereo_scale`).
     Returns fit's metrics."""
     cfg = params.ch6
     variant = variant_config(cfg, name)
@@ -105,16 +114,22 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
     started = warm_start(model, Path(single_frame) / WEIGHTS_NAME) if cfg.warm_start and name != SINGLE_FRAME else None
     spec = snippet_spec(cfg, variant)
     objective = Objective(spec, ObjectiveOptions.from_config(cfg.loss), cfg.precision, cfg.automask_warmup)
+    loss = family_loss(model, objective)
+    dataset = training_set(params, spec)
+    stereo_scale = None
+    if started is not None and variant.stereo:
+        stereo_scale = fit_stereo_scale(model, loss, first_batches(dataset, cfg.stereo_scale.snippets,
+                                                                   cfg.train.batch_size), cfg.stereo_scale.factors())
     run_dir = Path(run_dir or RUNS / name)
     run_dir.mkdir(parents=True, exist_ok=True)
     rank0 = int(os.environ.get("RANK", "0")) == 0
     if rank0:
         atomic_write_json(run_dir / MODEL_INFO, {"variant": name, "data": "kitti", **variant.model_dump(),
-                                                 "warm_start": started})
+                                                 "warm_start": started,
+                                                 **({"stereo_scale": stereo_scale} if stereo_scale else {})})
     decay_at = max(1, round(cfg.lr_decay_at * cfg.train.max_steps))
-    loss = family_loss(model, objective)
     start = time.perf_counter()
-    metrics = fit(model, loss, training_set(params, spec), cfg.train, run_dir, seed=params.seed,
+    metrics = fit(model, loss, dataset, cfg.train, run_dir, seed=params.seed,
                   scheduler_factory=lambda opt: torch.optim.lr_scheduler.MultiStepLR(opt, [decay_at], gamma=0.1),
                   on_step_start=loss.at_step)
     if rank0:

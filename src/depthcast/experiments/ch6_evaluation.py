@@ -5,11 +5,18 @@ with :func:`depthcast.evaluation.depth.evaluate` against the GT of ``t + n`` int
 ``results/ch6/{metrics,per_image,samples}/NAME/t<n>.*``; the stereo-trained variant (metric, no
 median scaling) also as ``t0_median_scaled`` (its per-image median-scaling factors are its scale
 against the GT); E2 also writes ``vae_spread.json`` (:func:`vae_spread`: do its samples differ?).
+
+Does the error grow with the horizon (thesis 0.110 -> 0.165 from t to t+5)? For a variant that
+scores D(t) and later states, its own D(t) is also scored against the GT of each later frame
+(``t0_as_t<n>``: the present depth reused as the forecast), and ``horizon.json`` says how far each
+state's map moves from D(t) (:func:`state_change`). Every state comes from one forward pass per
+test batch (:class:`StateCache`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -22,7 +29,7 @@ from tqdm import tqdm
 from depthcast.config import SINGLE_FRAME, Ch6VariantConfig, Params
 from depthcast.data.kitti_frames import TEST_SPLIT, KittiFrames, split_index
 from depthcast.data.sequences import SnippetDataset, SnippetSpec, context_offsets
-from depthcast.depthkit.stdepth import STDepthFormer, stdepth_predictor
+from depthcast.depthkit.stdepth import STDepthFormer, predict_states, stdepth_predictor
 from depthcast.experiments.ch6 import MODEL_INFO, RUNS, Ch6Error, build_model
 from depthcast.io import atomic_write_json
 from depthcast.models.registry import DepthModel
@@ -53,12 +60,47 @@ def seed_noise(model: STDepthFormer, seed: int) -> None:
             module.generator = torch.Generator().manual_seed(seed)
 
 
-def depth_model(model: STDepthFormer, variant: Ch6VariantConfig, params: Params, target: int) -> DepthModel:
+def evaluation_min_depth(model: STDepthFormer, variant: Ch6VariantConfig, params: Params) -> float:
+    """The sigmoid's depth floor at evaluation: ``eval_min_depth`` (thesis 0.5) for the median-scaled
+    models; the stereo-trained one keeps its training range, in which it learned metres (the
+    thesis's evaluation range would divide its disparities by about 5)."""
+    return model.min_depth if variant.stereo else params.ch6.model.eval_min_depth
+
+
+class StateCache:
+    """Every state of a test batch from one forward pass.
+
+    :func:`~depthcast.evaluation.depth.evaluate` scores one state per pass over the test split, and
+    the network gives all its states at once: the first pass computes them, the later ones (other
+    states, or D(t) against a later GT) read them. The passes batch the test split alike, so a
+    batch's pixels are its key.
+    """
+
+    def __init__(self, model: STDepthFormer, min_depth: float):
+        self.model, self.min_depth = model, min_depth
+        self.states: dict[bytes, dict[int, torch.Tensor]] = {}
+
+    def predictor(self, target: int):
+        if target not in self.model.targets:
+            raise ValueError(f"this STDepthFormer outputs the states {self.model.targets}, not {target}")
+
+        def predict(frames: torch.Tensor) -> torch.Tensor:
+            key = hashlib.blake2b(frames.cpu().numpy().tobytes(), digest_size=16).digest()
+            if key not in self.states:
+                self.states[key] = {t: d.cpu() for t, d in predict_states(self.model, frames, self.min_depth).items()}
+            return self.states[key][target]
+
+        return predict
+
+
+def depth_model(model: STDepthFormer, variant: Ch6VariantConfig, params: Params, target: int,
+                cache: StateCache | None = None, scored_at: int | None = None) -> DepthModel:
     """State ``D_{t+target}`` as the evaluation sees it: the context ending at the test frame in,
-    scored against the GT of ``t + target``; the stereo-trained variant is metric (no median scaling)."""
-    return DepthModel(family="ch6_stdepthformer", predict=stdepth_predictor(model, target, params.ch6.model.eval_min_depth),
-                      input_offsets=context_offsets(model.context), median_scaling=not variant.stereo,
-                      target_offset=target)
+    scored against the GT of ``t + scored_at`` (default ``target``); the stereo-trained variant is
+    metric (no median scaling). ``cache``: where the states of earlier passes are kept."""
+    predict = cache.predictor(target) if cache else stdepth_predictor(model, target, evaluation_min_depth(model, variant, params))
+    return DepthModel(family="ch6_stdepthformer", predict=predict, input_offsets=context_offsets(model.context),
+                      median_scaling=not variant.stereo, target_offset=target if scored_at is None else scored_at)
 
 
 def _evaluate_into(model: DepthModel, params: Params, variant: str, state: str, results: Path) -> dict:
@@ -84,17 +126,44 @@ def evaluate_variant(params: Params, name: str, run_dir: Path | None = None, res
     its scale (the median-scaled evaluation's per-image factors)."""
     torch.set_num_threads(params.ch6.threads)
     model, variant = load_model(params, name, run_dir)
+    seed_noise(model, params.seed)
+    cache = StateCache(model, evaluation_min_depth(model, variant, params))
     out = {}
     for target in variant.scored:
-        seed_noise(model, params.seed)
-        out[target] = _evaluate_into(depth_model(model, variant, params, target), params, name, f"t{target}", results)
+        out[target] = _evaluate_into(depth_model(model, variant, params, target, cache), params, name, f"t{target}",
+                                     results)
+    later = [n for n in variant.scored if n > 0]
+    if 0 in variant.scored and later:   # the present depth reused as the forecast of each later frame
+        for n in later:
+            _evaluate_into(depth_model(model, variant, params, 0, cache, scored_at=n), params, name, f"t0_as_t{n}",
+                           results)
+        atomic_write_json(results / "ch6" / "metrics" / name / "horizon.json", state_change(cache, later))
     if variant.stereo and 0 in variant.scored:   # the stereo model's scale against the GT: what median scaling would do
-        _evaluate_into(dataclasses.replace(depth_model(model, variant, params, 0), median_scaling=True), params, name,
-                       "t0_median_scaled", results)
+        _evaluate_into(dataclasses.replace(depth_model(model, variant, params, 0, cache), median_scaling=True), params,
+                       name, "t0_median_scaled", results)
     if variant.state_predictor == "vae":
         atomic_write_json(results / "ch6" / "metrics" / name / "vae_spread.json",
                           vae_spread(model, params, max(variant.scored)))
     return out
+
+
+def state_change(cache: StateCache, targets: list[int]) -> dict[str, Any]:
+    """How far each later state's map moves from D(t): per test image, the mean over pixels of
+    ``|D'_{t+n} - D'_t| / D'_t`` with each map divided by its median (the median-scaled evaluation
+    cannot see a global scale change), then the mean over the images; also between consecutive
+    scored states. Near 0: the state predictor leaves the map as it is."""
+    def normalised(d: torch.Tensor) -> torch.Tensor:
+        return d / d.flatten(1).median(dim=1).values.view(-1, 1, 1, 1)
+
+    def mean_change(a: int, b: int) -> float:
+        per_image = torch.cat([((normalised(s[b]) - normalised(s[a])).abs() / normalised(s[a])).flatten(1).mean(dim=1)
+                               for s in cache.states.values()])
+        return float(per_image.mean())
+
+    steps = [0, *targets]
+    return {"images": sum(next(iter(s.values())).shape[0] for s in cache.states.values()),
+            "relative_change_from_t": {str(n): mean_change(0, n) for n in targets},
+            "relative_change_from_previous": {f"{a}->{b}": mean_change(a, b) for a, b in zip(steps, steps[1:])}}
 
 
 def vae_spread(model: STDepthFormer, params: Params, target: int, images: int = 32) -> dict[str, Any]:
