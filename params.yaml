@@ -605,6 +605,7 @@ ch6:
       - 3
       - 5
       context: null
+      steps: null
       state_predictor: shared
       stereo: false
       scored:
@@ -619,6 +620,7 @@ ch6:
       - 3
       - 5
       context: null
+      steps: null
       state_predictor: unshared
       stereo: false
       scored:
@@ -630,6 +632,7 @@ ch6:
       - 3
       - 5
       context: null
+      steps: null
       state_predictor: vae
       stereo: false
       scored:
@@ -641,6 +644,7 @@ ch6:
       - 3
       - 5
       context: null
+      steps: null
       state_predictor: shared
       stereo: true
       scored:
@@ -650,6 +654,7 @@ ch6:
       targets:
       - 0
       context: null
+      steps: null
       state_predictor: shared
       stereo: false
       scored:
@@ -658,6 +663,7 @@ ch6:
     targets:
     - 0
     context: 1
+    steps: 60
     state_predictor: shared
     stereo: false
     scored:

@@ -1,11 +1,14 @@
-"""Chapter 6's budget: does STDepthFormer learn the street when it trains longer than the cpu preset's 60 steps?
+"""Chapter 6's budget: does STDepthFormer learn the street when it trains longer than the cpu preset's steps?
 
-The `cpu` preset gives each chapter-6 variant 60 steps of batch 4, what fits the chapter's
-13-minute budget; after them every state is at the median-scaled constant (AbsRel ~0.47). Each
-configuration below trains one variant of the `cpu` preset for more steps (everything else as
+Each configuration below trains one variant of the `cpu` preset for more steps (everything else as
 `params.yaml`, the auto-mask warm-up a third of the steps) with ``depthcast.experiments.ch6.train``
 and scores its states with ``depthcast.experiments.ch6_evaluation`` on the test split, the
-pipeline's protocol, beside the pipeline's own result at 60 steps (``results/ch6/metrics``).
+pipeline's protocol, beside the pipeline's own result (``results/ch6/metrics``).
+
+The committed ``results/bench/ch6_budget.json`` was measured before ``ch6.warm_start``, when the
+preset trained every variant for 60 steps from scratch and every state sat at the median-scaled
+constant (AbsRel ~0.47); its ``abs_rel_at_60_steps`` is that pipeline result. A rerun now measures
+warm-started variants (``params.yaml``) and names the pipeline's steps in ``pipeline_steps``.
 
 Run: ``python -m depthcast bench ch6_budget`` (about 14 min on two threads; finished runs under
 ``runs/bench/ch6_budget/`` are reused, so it resumes). Minutes are wall time of the training on
@@ -35,6 +38,10 @@ def configured(steps: int):
     return validate(raw)
 
 
+def configured_steps() -> int:
+    return int(yaml.safe_load(Path("params.yaml").read_text())["ch6"]["train"]["max_steps"])
+
+
 def pipeline_result(variant: str, target: int) -> float | None:
     path = Path("results/ch6/metrics") / variant / f"t{target}.json"
     return round(json.loads(path.read_text())["all"]["abs_rel"], 4) if path.is_file() else None
@@ -51,7 +58,8 @@ def run(cfg, timeit) -> dict:
         seconds = json.loads((run_dir / "train_time.json").read_text())["seconds"]
         out[name] = {"variant": variant, "steps": steps, "train_minutes": round(seconds / 60, 2),
                      "abs_rel": {f"t{n}": round(r["all"]["abs_rel"], 4) for n, r in scores.items()},
-                     "abs_rel_at_60_steps": {f"t{n}": pipeline_result(variant, n) for n in scores}}
+                     "pipeline_steps": configured_steps(),
+                     "abs_rel_in_pipeline": {f"t{n}": pipeline_result(variant, n) for n in scores}}
     constant = Path("results/ch4/metrics/train_mean_scaled.json")
     return {"protocol": "KITTI-like test split, LiDAR GT, Garg crop, median scaling (the pipeline's)",
             "median_scaled_constant_abs_rel": (round(json.loads(constant.read_text())["all"]["abs_rel"], 4)

@@ -141,7 +141,15 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
             result = json.loads((repo / f"results/ch6/metrics/{variant}/t{n}.json").read_text())
             assert result["_meta"].get("target_offset", 0) == n and result["all"]["abs_rel"] > 0, (variant, n)
             assert result["_meta"]["protocol"]["median_scaling"] == (variant != "e3_stereo"), (variant, n)
+    for n in (1, 3, 5):   # the horizon diagnosis: ours's D(t) against each later GT
+        reused = json.loads((repo / f"results/ch6/metrics/ours/t0_as_t{n}.json").read_text())
+        assert reused["_meta"]["target_offset"] == n and reused["_meta"]["input_offsets"] == [-3, -2, -1, 0]
+    horizon = json.loads((repo / "results/ch6/metrics/ours/horizon.json").read_text())
+    assert set(horizon["relative_change_from_t"]) == {"1", "3", "5"} and horizon["images"] > 0
+    stereo = json.loads((repo / "runs/ch6/e3_stereo/model.json").read_text())["stereo_scale"]   # searched, no GT
+    assert stereo["factor"] in stereo["candidates"] and len(stereo["photometric"]) == len(stereo["candidates"])
     assert json.loads((repo / "results/ch6/metrics/e2_vae/vae_spread.json").read_text())["samples"] >= 2
+    assert "D(t) reused" in (repo / "results/ch6/tables/tab_ch6_horizon.md").read_text()
     for tab in ("tab_results-1", "tab_stdepth_staticVSdynamic"):
         md = (repo / "results/ch6/tables" / f"{tab}.md").read_text()
         assert "measured here" in md and "thesis (reported)" in md, tab

@@ -400,11 +400,13 @@ class Ch6VariantConfig(Section):
     ``state_predictor``: ``shared`` (thesis), ``unshared`` (E1), ``vae`` (E2); ``stereo`` (E3):
     each target warped from the rig's other camera with the known extrinsics, no pose network;
     ``context``: the variant's own k (null: ``ch6.context``); 1 for ``ch6.single_frame``, the
-    single-frame Swin model (DepthFormer-like) of fig:generalization_study.
+    single-frame Swin model (DepthFormer-like) of fig:generalization_study; ``steps``: its own
+    training steps (null: ``ch6.train.max_steps``).
     """
 
     targets: Annotated[list[NonNegativeInt], Field(min_length=1)]
     context: PositiveInt | None
+    steps: PositiveInt | None
     state_predictor: Literal["shared", "unshared", "vae"]
     stereo: bool
     scored: Annotated[list[NonNegativeInt], Field(min_length=1)]   # the targets evaluated on the test split
@@ -918,14 +920,15 @@ def _ch6_variants() -> dict:
     """tab:results-1's model, fig:ablations-chap6's E1-E3 and fig:generalization_study's inference-only model."""
     # scored: every step for tab:results-1; the ablations at t+5 (fig:ablations-chap6, forecasting),
     # the stereo variant also at t (tab:stdepth_staticVSdynamic)
-    ours = dict(targets=[0, 1, 3, 5], context=None, state_predictor="shared", stereo=False, scored=[0, 1, 3, 5])
+    ours = dict(targets=[0, 1, 3, 5], context=None, steps=None, state_predictor="shared", stereo=False,
+                scored=[0, 1, 3, 5])
     return {"ours": ours, "e1_unshared": dict(ours, state_predictor="unshared", scored=[5]),
             "e2_vae": dict(ours, state_predictor="vae", scored=[5]), "e3_stereo": dict(ours, stereo=True, scored=[0, 5]),
             "inference_only": dict(ours, targets=[0], scored=[0])}
 
 
-def _ch6_single_frame() -> dict:
-    return dict(targets=[0], context=1, state_predictor="shared", stereo=False, scored=[0])
+def _ch6_single_frame(steps: int | None = None) -> dict:
+    return dict(targets=[0], context=1, steps=steps, state_predictor="shared", stereo=False, scored=[0])
 
 
 def _ch6_generalisation() -> dict:
@@ -971,11 +974,12 @@ def _ch6(name: str) -> dict:
                pose_width=64 if smoke else 256)
     # cpu: 40 steps of batch 4 (~1.9 s a step for the full model on two threads) keep the chapter's six
     # trainings and its evaluations within the 13-minute budget (60 steps: 14.8 min); the first third
-    # without the auto-mask
+    # without the auto-mask. The single-frame model, which every variant starts from, keeps 60
+    # (~0.75 s a step; at 40 its AbsRel was 0.463 against 0.393)
     depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 40, 20, 5), 13)
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
-                variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=True,
+                variants=_ch6_variants(), single_frame=_ch6_single_frame(None if smoke else 60), warm_start=True,
                 stereo_scale=_STEREO_SCALE | (dict(candidates=5, snippets=2) if smoke else {}),
                 generalisation=_ch6_generalisation())
 

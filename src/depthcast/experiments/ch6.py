@@ -127,9 +127,10 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
         atomic_write_json(run_dir / MODEL_INFO, {"variant": name, "data": "kitti", **variant.model_dump(),
                                                  "warm_start": started,
                                                  **({"stereo_scale": stereo_scale} if stereo_scale else {})})
-    decay_at = max(1, round(cfg.lr_decay_at * cfg.train.max_steps))
+    schedule = cfg.train if variant.steps is None else cfg.train.model_copy(update={"max_steps": variant.steps})
+    decay_at = max(1, round(cfg.lr_decay_at * schedule.max_steps))
     start = time.perf_counter()
-    metrics = fit(model, loss, dataset, cfg.train, run_dir, seed=params.seed,
+    metrics = fit(model, loss, dataset, schedule, run_dir, seed=params.seed,
                   scheduler_factory=lambda opt: torch.optim.lr_scheduler.MultiStepLR(opt, [decay_at], gamma=0.1),
                   on_step_start=loss.at_step)
     if rank0:

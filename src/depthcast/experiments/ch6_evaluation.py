@@ -183,7 +183,8 @@ def vae_spread(model: STDepthFormer, params: Params, target: int, images: int = 
     across_samples, across_pixels = [], []
     for i in tqdm(range(len(dataset)), desc=f"E2 samples of D(t+{target})", unit="image"):
         context = dataset[i]["image"][None, list(spec.input_positions)]
-        depth = torch.cat([predict(context) for _ in range(cfg.vae_samples)])   # (S, 1, H, W)
+        # the context S times in one batch: every row draws its own noise
+        depth = predict(context.repeat(cfg.vae_samples, 1, 1, 1, 1))   # (S, 1, H, W)
         across_samples.append(float((depth.std(dim=0) / depth.mean(dim=0)).mean()))
         across_pixels.append(float(depth[0].std() / depth[0].mean()))
     return {"target": target, "samples": cfg.vae_samples, "images": len(index),

@@ -27,7 +27,7 @@ from depthcast.config import GENERALISATION, Params
 from depthcast.depthkit.manydepth import multi_frame_predictor
 from depthcast.evaluation.depth import aggregate, per_image_csv
 from depthcast.evaluation.generalisation import CityscapesSet, KittiIntrinsicsSet, RobotCarSet, ShiftedSet, score_set
-from depthcast.experiments.ch6_evaluation import depth_model, load_model
+from depthcast.experiments.ch6_evaluation import StateCache, depth_model, evaluation_min_depth, load_model
 from depthcast.io import atomic_write_json, atomic_write_text
 from depthcast.metrics.depth import EvalProtocol
 from depthcast.models.manydepth import ManyDepthModel, ManyDepthOptions
@@ -70,7 +70,8 @@ def models(params: Params) -> dict[str, DepthModel]:
         if variant.targets != [0]:
             raise ValueError(f"ch6.generalisation.variants: {name!r} forecasts {variant.targets}; the study "
                              "compares depth inference (targets [0])")
-        out[name] = depth_model(model, variant, params, 0)
+        # the cache: KITTI told f = 1 px shows a model that does not read K the frames it has seen
+        out[name] = depth_model(model, variant, params, 0, cache=StateCache(model, evaluation_min_depth(model, variant, params)))
     out[COST_VOLUME] = cost_volume_model(params)
     out[CONSTANT] = constant_map()
     return out
