@@ -1168,7 +1168,7 @@ stages:
       - ch6.threads
       - ch6.lr_decay_at
       - ch6.augment
-      - ch6.automask_warmup
+      - ch6.automask_warmup_share
       - ch6.single_frame
     outs:
       - runs/ch6/single_frame
@@ -1212,7 +1212,7 @@ stages:
         - ch6.threads
         - ch6.lr_decay_at
         - ch6.augment
-        - ch6.automask_warmup
+        - ch6.automask_warmup_share
         - ch6.warm_start
         - ch6.stereo_scale
         - ch6.variants.${key}

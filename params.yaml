@@ -585,8 +585,8 @@ ch6:
     batch_size: 4
     lr: 0.0002
     weight_decay: 0.0
-    max_steps: 40
-    checkpoint_every: 20
+    max_steps: 35
+    checkpoint_every: 35
     log_every: 5
     num_workers: 0
     device: cpu
@@ -595,7 +595,7 @@ ch6:
   threads: 2
   lr_decay_at: 0.75
   augment: true
-  automask_warmup: 13
+  automask_warmup_share: 0.3333333333333333
   vae_samples: 4
   variants:
     ours:

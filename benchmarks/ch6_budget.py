@@ -34,7 +34,6 @@ CONFIGS = {"inference_only_400": ("inference_only", 400), "ours_300": ("ours", 3
 def configured(steps: int):
     raw = yaml.safe_load(Path("params.yaml").read_text())
     raw["ch6"]["train"].update(max_steps=steps, checkpoint_every=steps, log_every=25)
-    raw["ch6"]["automask_warmup"] = steps // 3
     return validate(raw)
 
 

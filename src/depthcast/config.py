@@ -476,7 +476,7 @@ class Ch6Config(Section):
     threads: PositiveInt
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1 (1 = never)
     augment: bool                        # flip p = 0.5 + colour jitter p = 1, the same on every frame
-    automask_warmup: NonNegativeInt
+    automask_warmup_share: Annotated[float, Field(ge=0, lt=1)]   # share of a model's steps without the auto-mask
     vae_samples: Annotated[int, Field(ge=2)]   # E2: samples per test image to measure whether hypotheses differ
     # each key names its result files and its stages' params (ch6.variants.KEY): no dots in it
     variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch6VariantConfig]
@@ -962,7 +962,7 @@ def _ch6(name: str) -> dict:
                    pose_encoder="resnet18", pose_weights=None, pose_width=256)
         return dict(context=4, model=net, loss=_OBJECTIVE, train=train(4, 1e-4, 6 * 39_810 // 4, 5000, 100, 8,
                                                                       "auto", False),
-                    precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup=0, vae_samples=8,
+                    precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup_share=0.0, vae_samples=8,
                     variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=False,
                     stereo_scale=_STEREO_SCALE, generalisation=_ch6_generalisation())
     smoke = name == "smoke"
@@ -972,13 +972,13 @@ def _ch6(name: str) -> dict:
                st_window=2 if smoke else 4,
                decoder_channels=[16, 32, 64, 128, 256], pose_encoder="resnet18", pose_weights=TRUNK_POSE_WEIGHTS,
                pose_width=64 if smoke else 256)
-    # cpu: 40 steps of batch 4 (~1.9 s a step for the full model on two threads) keep the chapter's six
-    # trainings and its evaluations within the 13-minute budget (60 steps: 14.8 min); the first third
-    # without the auto-mask. The single-frame model, which every variant starts from, keeps 60
-    # (~0.75 s a step; at 40 its AbsRel was 0.463 against 0.393)
-    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 1) if smoke else (train(4, 2e-4, 40, 20, 5), 13)
+    # cpu: 35 steps of batch 4 (~1.9 s a step for the full model on two threads) keep the chapter's six
+    # trainings and its evaluations within the 13-minute budget (60 steps: 14.8 min, 40: 12.7-13.6);
+    # the first third without the auto-mask. The single-frame model, which every variant starts
+    # from, keeps its 60 (~0.75 s a step)
+    depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 0.5) if smoke else (train(4, 2e-4, 35, 35, 5), 1 / 3)
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
-                lr_decay_at=0.75, augment=True, automask_warmup=warmup, vae_samples=2 if smoke else 4,
+                lr_decay_at=0.75, augment=True, automask_warmup_share=warmup, vae_samples=2 if smoke else 4,
                 variants=_ch6_variants(), single_frame=_ch6_single_frame(None if smoke else 60), warm_start=True,
                 stereo_scale=_STEREO_SCALE | (dict(candidates=5, snippets=2) if smoke else {}),
                 generalisation=_ch6_generalisation())

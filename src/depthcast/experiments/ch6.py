@@ -113,7 +113,9 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
     model = build_model(params, variant)
     started = warm_start(model, Path(single_frame) / WEIGHTS_NAME) if cfg.warm_start and name != SINGLE_FRAME else None
     spec = snippet_spec(cfg, variant)
-    objective = Objective(spec, ObjectiveOptions.from_config(cfg.loss), cfg.precision, cfg.automask_warmup)
+    schedule = cfg.train if variant.steps is None else cfg.train.model_copy(update={"max_steps": variant.steps})
+    objective = Objective(spec, ObjectiveOptions.from_config(cfg.loss), cfg.precision,
+                          round(cfg.automask_warmup_share * schedule.max_steps))
     loss = family_loss(model, objective)
     dataset = training_set(params, spec)
     stereo_scale = None
@@ -127,7 +129,6 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
         atomic_write_json(run_dir / MODEL_INFO, {"variant": name, "data": "kitti", **variant.model_dump(),
                                                  "warm_start": started,
                                                  **({"stereo_scale": stereo_scale} if stereo_scale else {})})
-    schedule = cfg.train if variant.steps is None else cfg.train.model_copy(update={"max_steps": variant.steps})
     decay_at = max(1, round(cfg.lr_decay_at * schedule.max_steps))
     start = time.perf_counter()
     metrics = fit(model, loss, dataset, schedule, run_dir, seed=params.seed,
