@@ -317,6 +317,19 @@ def test_the_evaluation_runs_the_network_once_for_all_its_states():
         cache.predictor(2)
 
 
+def test_the_state_change_ignores_a_global_scale_and_measures_a_local_change():
+    from depthcast.experiments.ch6_evaluation import StateCache, state_change
+
+    cache = StateCache(_model(), NET.eval_min_depth)
+    present = torch.ones(1, 1, 2, 2)
+    cache.states = {b"a": {0: present, 1: 3.0 * present, 3: torch.tensor([[[[1.0, 1.0], [1.0, 3.0]]]])},
+                    b"b": {0: present, 1: present, 3: present}}
+    change = state_change(cache, [1, 3])
+    assert change["images"] == 2
+    assert change["relative_change_from_t"] == {"1": 0.0, "3": pytest.approx(0.25)}   # (0 + 0.5) / 2 images
+    assert change["relative_change_from_previous"] == {"0->1": 0.0, "1->3": pytest.approx(0.25)}
+
+
 def test_bad_chapter_6_parameters_are_refused_with_the_key():
     raw = preset("smoke").model_dump()
     raw["ch6"]["variants"]["ours"]["scored"] = [0, 2]
