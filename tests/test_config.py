@@ -47,6 +47,8 @@ def _cpu_with(dotted: str, value):
         ("eval.max_depth", 1e-4, "eval: max_depth (0.0001) must exceed min_depth"),
         ("train.learning_rate", 1e-3, "train.learning_rate: unknown key"),
         ("train.lr", KeyError, "train.lr: missing key"),
+        ("seed", 2**63, "seed: Input should be less than 9223372036854775808"),   # torch.manual_seed would overflow
+        ("ch3.seed", -1, "ch3.seed: Input should be greater than or equal to 0"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):
@@ -91,6 +93,10 @@ def test_missing_and_malformed_files_are_one_line_errors(tmp_path):
     broken.write_text("train: [unclosed\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_params(broken)
+    latin = tmp_path / "latin.yaml"
+    latin.write_bytes(b"preset: cpu\nnote: caf\xe9\n")
+    with pytest.raises(ConfigError, match=r"not UTF-8 text \(byte 0xe9 on line 2\)"):
+        load_params(latin)
 
 
 def test_params_are_read_as_yaml_1_2_like_dvc(tmp_path):

@@ -28,6 +28,8 @@ PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
+# random seeds: torch.manual_seed overflows beyond 64 bits; 63 leave room for a signed int64
+Seed = Annotated[int, Field(ge=0, lt=2**63)]
 
 
 class ConfigError(UserError, ValueError):
@@ -119,7 +121,7 @@ class BackgroundConfig(Section):
     example_height: PositiveInt
     example_width: PositiveInt
     lidar_density: Annotated[float, Field(gt=0, le=1)]
-    seed: NonNegativeInt
+    seed: Seed
 
 
 class Size(Section):
@@ -174,7 +176,7 @@ class SynthRobotcarConfig(Size):
 class SynthConfig(Section):
     """Sizes of the rendered stand-ins (only used where a dataset's root is synthetic)."""
 
-    seed: NonNegativeInt
+    seed: Seed
     workers: PositiveInt
     kitti: SynthKittiConfig
     kitti_odometry: SynthOdometryConfig
@@ -554,7 +556,7 @@ class Ch3EndToEndConfig(Section):
 class Ch3AdapterConfig(Section):
     """Chapter 3, "Improving generalization using cGANs": M, CycleGAN, adapter (two-phase, end to end)."""
 
-    seed: NonNegativeInt
+    seed: Seed
     height: PositiveInt                # network input; the traversals are resized to it if needed
     width: PositiveInt
     crop: NonNegativeInt               # square random crops for GAN and adapter training; 0 = whole frames
@@ -696,7 +698,7 @@ class Ch3SingleLabelConfig(Section):
 class Ch3Config(Section):
     """Chapter 3, "Image-to-X with conditional GANs": the a contrario cGAN experiments."""
 
-    seed: NonNegativeInt
+    seed: Seed
     city_height: PositiveInt          # Cityscapes stand-in resized to this for every label/image task
     city_width: PositiveInt
     gan: Ch3GanCommon
@@ -716,7 +718,7 @@ class BenchConfig(Section):
 
 class Params(Section):
     preset: Literal["smoke", "cpu", "paper"]
-    seed: NonNegativeInt
+    seed: Seed
     data: DataConfig
     synth: SynthConfig
     train: TrainConfig
@@ -1148,8 +1150,13 @@ def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
     if not path.is_file():
         raise ConfigError(f"{path}: not found; write one with `python -m depthcast params --preset cpu`")
     try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        line = path.read_bytes()[:err.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: not UTF-8 text (byte {err.object[err.start]:#04x} on line {line})") from None
+    try:
         # YAML 1.2, as DVC reads it: `1e-05` is a float, `yes` a string; repeated keys are errors
-        raw = YAML(typ="safe", pure=True).load(path.read_text())
+        raw = YAML(typ="safe", pure=True).load(text)
     except YAMLError as err:
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
         mark = getattr(err, "problem_mark", None)
