@@ -72,6 +72,15 @@ def test_cli_rejects_bad_params_before_any_work(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("chapter", ["ch4", "ch4_instance"])
+def test_an_unknown_model_name_is_a_one_line_error(chapter, capsys):
+    from depthcast.cli import main
+
+    assert main(["train", chapter, "nosuch"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'nosuch'" in err and "choose one of" in err, err
+
+
 def test_params_command_writes_a_complete_file(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke", "-o", "p.yaml"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)

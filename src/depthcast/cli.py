@@ -82,6 +82,9 @@ def _train(args) -> int:
 
     p = load_params(args.params)
     module = importlib.import_module(f"depthcast.experiments.{args.chapter}")
+    known = getattr(module, "MODELS", None)   # chapters 5 and 6 check their variants themselves
+    if known is not None and args.model not in known:
+        raise UserError(f"unknown {args.chapter} model {args.model!r}; choose one of {', '.join(known)}")
     metrics = module.train(p, args.model)
     print(f"{args.chapter}/{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
     return 0
