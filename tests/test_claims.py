@@ -161,6 +161,47 @@ def test_seed_improvement_over_six_seeds(tmp_path):
     assert res.verdict == "reproduced" and res.effect == pytest.approx(0.05)
 
 
+def test_seed_improvement_pairs_by_seed_and_says_how_many_seeds_an_undecided_effect_needs(tmp_path):
+    (tmp_path / "c").mkdir()
+    # the seeds differ a lot, the method is 0.01 better on every one: only pairing sees it
+    base = pd.DataFrame({"seed": [0, 1, 2, 3, 4, 5], "fid": [10.0, 20.0, 30.0, 40.0, 50.0, 60.0]})
+    base.to_csv(tmp_path / "c/base.csv", index=False)
+    base.assign(fid=base["fid"] - 0.01).iloc[::-1].to_csv(tmp_path / "c/ours.csv", index=False)   # rows reordered
+    res = seed_improvement(tmp_path, "c/base.csv", "c/ours.csv", ["fid"])
+    assert res.verdict == "reproduced" and res.effect == pytest.approx(0.01) and res.interval[0] > 0
+    assert "paired by seed" in res.detail
+    # differences +1, -1, +1, -1, +1, +0.5: mean 0.25, sd sqrt(4.875 / 5) = 0.987;
+    # ((1.96 + 0.84) 0.987 / 0.25)^2 = 122.3 -> 123 seeds
+    noisy = base.assign(fid=base["fid"] - np.array([1.0, -1.0, 1.0, -1.0, 1.0, 0.5]))
+    noisy.to_csv(tmp_path / "c/noisy.csv", index=False)
+    res = seed_improvement(tmp_path, "c/base.csv", "c/noisy.csv", ["fid"])
+    assert res.verdict == "inconclusive" and "fid: ~123 seeds" in res.detail, res.detail
+    pd.DataFrame({"seed": [7, 8], "fid": [1.0, 2.0]}).to_csv(tmp_path / "c/other.csv", index=False)
+    unpaired = seed_improvement(tmp_path, "c/base.csv", "c/other.csv", ["fid"])   # no seed in common
+    assert unpaired.verdict == "inconclusive" and "share no item" in unpaired.detail
+
+
+def test_a_claim_s_headline_is_the_part_that_decides_its_verdict():
+    yes = ClaimResult("reproduced", 0.1, (0.05, 0.15), "a", ("x.csv",))
+    no = ClaimResult("not reproduced", -0.3, (-0.4, -0.2), "b", ("y.csv",))
+    maybe = ClaimResult("inconclusive", 0.01, (-0.1, 0.1), "c", ("z.csv",))
+    assert (all_of([yes, no]).effect, all_of([yes, no]).interval) == (-0.3, (-0.4, -0.2))   # the failing part
+    assert all_of([yes, maybe, no]).effect == -0.3
+    assert all_of([yes, maybe]).effect == 0.01                                              # the undecided part
+    assert all_of([yes, yes]).effect == 0.1
+
+
+def test_a_multi_metric_claim_shows_the_failing_metric(tmp_path):
+    (tmp_path / "c").mkdir()
+    items = pd.DataFrame({"item": range(20), "abs_rel": 0.5, "rmse": 5.0})
+    items.to_csv(tmp_path / "c/base.csv", index=False)
+    # better AbsRel (lower by 0.1), worse RMSE (higher by 1)
+    items.assign(abs_rel=0.4 + 0.001 * np.arange(20), rmse=6.0 + 0.01 * np.arange(20)).to_csv(
+        tmp_path / "c/ours.csv", index=False)
+    res = paired_improvement(tmp_path, "c/base.csv", "c/ours.csv", ["abs_rel", "rmse"])
+    assert res.verdict == "not reproduced" and res.effect < -0.9 and res.interval[1] < 0   # RMSE's -1.1, not AbsRel's
+
+
 def test_all_of_needs_every_part():
     yes = ClaimResult("reproduced", 0.1, (0.05, 0.15), "a", ("x.csv",))
     no = ClaimResult("not reproduced", -0.1, (-0.15, -0.05), "b", ("y.csv",))

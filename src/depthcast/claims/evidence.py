@@ -10,6 +10,9 @@ Result-file conventions the chapters write (read here, nowhere else):
 Verdict rule (one home): the 95 % bootstrap interval of the effect, signed so that > 0 is the
 thesis's direction, lies above 0 → reproduced; below 0 → not reproduced; else inconclusive.
 With several metrics, all must agree for "reproduced"; any opposite one gives "not reproduced".
+A claim's headline effect and interval are those of the part that decides its verdict
+(:func:`deciding`): the first failing part of a "not reproduced" claim, the first undecided one
+of an "inconclusive" claim.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from depthcast.claims.bootstrap import Interval, bootstrap_mean, paired_bootstrap, unpaired_bootstrap
+from depthcast.claims.bootstrap import Interval, bootstrap_mean, paired_bootstrap
 from depthcast.claims.registry import ClaimResult
 from depthcast.metrics.depth import METRICS
 
@@ -72,12 +75,26 @@ def _no_common_items(files: Sequence[str]) -> ClaimResult:
     return ClaimResult("inconclusive", detail="the result files share no item to pair", files=tuple(files))
 
 
+VERDICT_OF_SIGN = {1: "reproduced", -1: "not reproduced", 0: "inconclusive"}
+
+
+def combined_verdict(verdicts: Sequence[str]) -> str:
+    """Reproduced only if every part is; any part not reproduced makes the claim not reproduced."""
+    return ("reproduced" if all(v == "reproduced" for v in verdicts) else
+            "not reproduced" if "not reproduced" in verdicts else "inconclusive")
+
+
+def deciding(verdicts: Sequence[str]) -> int:
+    """Index of the part whose verdict is the combined one (the first such part)."""
+    return list(verdicts).index(combined_verdict(verdicts))
+
+
 def _combine(intervals: dict[str, Interval], files: Sequence[str], extra: str = "") -> ClaimResult:
-    signs = [iv.excludes_zero() for iv in intervals.values()]
-    verdict = "reproduced" if all(s > 0 for s in signs) else "not reproduced" if any(s < 0 for s in signs) else "inconclusive"
-    first = next(iter(intervals.values()))
+    verdicts = [VERDICT_OF_SIGN[iv.excludes_zero()] for iv in intervals.values()]
+    head = list(intervals.values())[deciding(verdicts)]
     detail = "; ".join(f"{k}: {iv.effect:+.4g} [{iv.low:+.4g}, {iv.high:+.4g}] (n={iv.n})" for k, iv in intervals.items())
-    return ClaimResult(verdict, first.effect, (first.low, first.high), (detail + " " + extra).strip(), tuple(files))
+    return ClaimResult(combined_verdict(verdicts), head.effect, (head.low, head.high), (detail + " " + extra).strip(),
+                       tuple(files))
 
 
 def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence[str],
@@ -93,14 +110,36 @@ def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence
     return _combine(ivs, files, extra)
 
 
+def seeds_needed(differences: np.ndarray, power_z: float = 0.84, alpha_z: float = 1.96) -> int | None:
+    """Seeds a paired comparison needs for an interval that excludes 0 at this effect and spread:
+    ``((z_{1-a/2} + z_power) sd / mean)^2`` (95 % interval, 80 % power; normal approximation).
+    None when the mean difference is 0."""
+    mean, sd = float(np.mean(differences)), float(np.std(differences, ddof=1))
+    if mean == 0:
+        return None
+    return max(2, int(np.ceil(((alpha_z + power_z) * sd / abs(mean)) ** 2)))
+
+
 def seed_improvement(root: Path, baseline: str, method: str, metrics: Sequence[str], extra: str = "") -> ClaimResult:
-    """``method``'s mean over seeds beats ``baseline``'s (groups resampled independently)."""
+    """``method`` beats ``baseline`` over training seeds, paired by ``seed`` (each seed trains both
+    arms from the same initialisation and data). An undecided metric's detail says how many
+    seeds its measured effect and spread would need (:func:`seeds_needed`)."""
     files = [baseline, method]
     if absent := _absent(root, files):
         return absent
-    a, b = pd.read_csv(root / baseline), pd.read_csv(root / method)
-    ivs = {m: unpaired_bootstrap(a[m], b[m], LOWER_IS_BETTER[m]) for m in metrics}
-    return _combine(ivs, files, extra)
+    a, b = (pd.read_csv(root / f).set_index("seed") for f in files)
+    common = a.index.intersection(b.index)
+    if len(common) == 0:
+        return _no_common_items(files)
+    ivs = {m: paired_bootstrap(a.loc[common, m], b.loc[common, m], LOWER_IS_BETTER[m]) for m in metrics}
+    needs = []
+    for m, iv in ivs.items():
+        if iv.excludes_zero() == 0:
+            diff = (a.loc[common, m] - b.loc[common, m]).to_numpy()
+            n = seeds_needed(diff) if len(common) > 1 else None
+            needs.append(f"{m}: {'no measured effect' if n is None else f'~{n} seeds'} for an interval off 0")
+    note = f"(paired by seed; {'; '.join(needs)})" if needs else "(paired by seed)"
+    return _combine(ivs, files, f"{note} {extra}".strip())
 
 
 def grows_with(root: Path, runs_in_order: Sequence[str], metric: str, subset: str | None = "all",
@@ -164,11 +203,12 @@ def subset_gap(root: Path, rel: str, metric: str, worse: str, better: str, extra
 
 
 def all_of(results: Sequence[ClaimResult]) -> ClaimResult:
-    """A claim made of several parts: reproduced only if every part is (effect of the first)."""
+    """A claim made of several parts: reproduced only if every part is; the headline effect is
+    that of the part that decides the verdict (:func:`deciding`)."""
     files = tuple(dict.fromkeys(f for r in results for f in r.files))
     if any(r.verdict == "not measured yet" for r in results):
         return not_measured(files, "; ".join(r.detail for r in results if r.verdict == "not measured yet"))
-    verdicts = {r.verdict for r in results}
-    verdict = ("reproduced" if verdicts == {"reproduced"} else
-               "not reproduced" if "not reproduced" in verdicts else "inconclusive")
-    return ClaimResult(verdict, results[0].effect, results[0].interval, " | ".join(r.detail for r in results), files)
+    verdicts = [r.verdict for r in results]
+    head = results[deciding(verdicts)]
+    return ClaimResult(combined_verdict(verdicts), head.effect, head.interval, " | ".join(r.detail for r in results),
+                       files)

@@ -9,7 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from depthcast.claims.evidence import (
+    VERDICT_OF_SIGN,
     all_of,
+    combined_verdict,
+    deciding,
     equivalent,
     grows_with,
     not_measured,
@@ -83,12 +86,12 @@ def _set_level(root: Path, rel: str, keys: tuple[str, ...], extra: str) -> Claim
     comp = json.loads(path.read_text()).get("comparison", {})
     if not all(k in comp for k in keys):
         return not_measured([rel], f"{rel} has no comparison.{'/'.join(keys)}")
-    signs = [1 if comp[k]["low"] > 0 else -1 if comp[k]["high"] < 0 else 0 for k in keys]
-    verdict = "reproduced" if all(x > 0 for x in signs) else "not reproduced" if any(x < 0 for x in signs) else "inconclusive"
-    first = comp[keys[0]]
+    verdicts = [VERDICT_OF_SIGN[1 if comp[k]["low"] > 0 else -1 if comp[k]["high"] < 0 else 0] for k in keys]
+    head = comp[keys[deciding(verdicts)]]
     detail = "; ".join(f"{k}: {comp[k]['effect']:+.4g} [{comp[k]['low']:+.4g}, {comp[k]['high']:+.4g}] (n={comp[k]['n']})"
                        for k in keys)
-    return ClaimResult(verdict, first["effect"], (first["low"], first["high"]), f"{detail} {extra}", (rel,))
+    return ClaimResult(combined_verdict(verdicts), head["effect"], (head["low"], head["high"]), f"{detail} {extra}",
+                       (rel,))
 
 
 @claim("C3.5", "ch3", "A contrario improves image→label mIoU.")
