@@ -120,6 +120,36 @@ def test_a_measured_claim_gets_a_real_verdict(tmp_path):
     assert list(c41["files"]) == ["ch4/per_image/A5.csv", "ch4/per_image/A6.csv"]
 
 
+def _conditionality_results(root, acontrario_rejects: int, conditional_accepted: float, n: int = 60):
+    """ch3's conditionality files: the a contrario D rejects ``acontrario_rejects`` of ``n`` real
+    a-contrario pairs and accepts a share ``conditional_accepted`` of the real conditional ones;
+    the baseline's D accepts every pair."""
+    import json
+
+    (root / "ch3/per_image").mkdir(parents=True, exist_ok=True)
+    (root / "ch3/metrics").mkdir(parents=True, exist_ok=True)
+    judged = [0] * acontrario_rejects + [1] * (n - acontrario_rejects)
+    pd.DataFrame({"item": range(n), "judged_real": judged}).to_csv(root / "ch3/per_image/conditionality_acontrario.csv",
+                                                                   index=False)
+    pd.DataFrame({"item": range(n), "judged_real": 1}).to_csv(root / "ch3/per_image/conditionality_baseline.csv",
+                                                              index=False)
+    summary = lambda share: {"optimal": {"summary": {"real_conditional": {"images_judged_real": share}}}}  # noqa: E731
+    (root / "ch3/metrics/conditionality.json").write_text(json.dumps({
+        "_meta": {"val_images": n},
+        "models": {"baseline": {"lengths": [summary(1.0)]}, "strategy1": {"lengths": [summary(conditional_accepted)]}}}))
+
+
+def test_c3_1_needs_the_a_contrario_d_to_accept_the_real_conditional_pairs(tmp_path):
+    _conditionality_results(tmp_path / "good", acontrario_rejects=57, conditional_accepted=0.95)
+    good = evaluate_all(tmp_path / "good")["C3.1"]
+    assert good["verdict"] == "reproduced", good
+    # a D that calls every pair fake rejects the a-contrario pairs just as well: the claim must fail
+    _conditionality_results(tmp_path / "fake", acontrario_rejects=60, conditional_accepted=0.0)
+    fake = evaluate_all(tmp_path / "fake")["C3.1"]
+    assert fake["verdict"] == "not reproduced" and fake["effect"] == pytest.approx(-0.5), fake
+    assert "real conditional judged real" in fake["detail"]
+
+
 def test_subset_gap_is_positive_when_the_worse_subset_is_worse(tmp_path):
     rng = np.random.default_rng(4)
     static = rng.uniform(0.08, 0.12, 120)

@@ -165,8 +165,16 @@ def share_of_items(root: Path, rel: str, column: str, expect_above_half: bool, e
     if absent := _absent(root, [rel]):
         return absent
     x = pd.read_csv(root / rel)[column].to_numpy(dtype=float)
+    return share_of_flags(x, column, expect_above_half, [rel], extra)
+
+
+def share_of_flags(flags: np.ndarray, what: str, expect_above_half: bool, files: Sequence[str],
+                   extra: str = "") -> ClaimResult:
+    """:func:`share_of_items` on 0/1 flags already read (e.g. counts a stage summarised:
+    ``k`` ones among ``n`` items)."""
+    x = np.asarray(flags, dtype=float)
     iv = bootstrap_mean(x - 0.5 if expect_above_half else 0.5 - x)
-    return _combine({f"share {column}{'' if expect_above_half else ' (rejected)'} − 0.5": iv}, [rel], extra)
+    return _combine({f"share {what}{'' if expect_above_half else ' (rejected)'} − 0.5": iv}, files, extra)
 
 
 def equivalent(root: Path, baseline: str, method: str, metric: str, rel_margin: float, extra: str = "") -> ClaimResult:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from depthcast.claims.evidence import (
     VERDICT_OF_SIGN,
     all_of,
@@ -20,6 +22,7 @@ from depthcast.claims.evidence import (
     per_image,
     per_seed,
     seed_improvement,
+    share_of_flags,
     share_of_items,
     subset_gap,
 )
@@ -45,13 +48,36 @@ def _only_if(result: ClaimResult, precondition: ClaimResult, failed: str) -> Cla
        "classified); the a contrario D rejects most (thesis: 91.9 %).")
 def _c3_1(root: Path) -> ClaimResult:
     # items: validation images' real-a-contrario pairs (x̃, y), judged real when most of their
-    # patches are, by each model's optimal D at the end of training (depthcast.experiments.ch3)
-    note = "(optimal D, end of training; whether the rejection is conditional: AUC in tab:ch3_conditionality)"
+    # patches are, by each model's optimal D at the end of training (depthcast.experiments.ch3).
+    # Rejecting them is only conditionality if the same D accepts the real conditional pairs (x, y):
+    # a D that calls everything fake must fail this claim
+    note = "(optimal D, end of training; the AUC between the two pairings is in tab:ch3_conditionality)"
     return all_of([
         share_of_items(root, "ch3/per_image/conditionality_acontrario.csv", "judged_real", expect_above_half=False,
                        extra=note),
-        share_of_items(root, "ch3/per_image/conditionality_baseline.csv", "judged_real", expect_above_half=True),
+        _real_conditional_accepted(root, "strategy1", "(the a contrario D accepts the real conditional pairs)"),
+        share_of_items(root, "ch3/per_image/conditionality_baseline.csv", "judged_real", expect_above_half=True,
+                       extra="(the baseline's optimal D accepts the real a-contrario pairs)"),
     ])
+
+
+def _real_conditional_accepted(root: Path, model: str, extra: str) -> ClaimResult:
+    """The share of validation images whose real conditional pair ``model``'s optimal D judges
+    real, above one half (``ch3/metrics/conditionality.json``: the stage summarises them as a share
+    of ``val_images``)."""
+    import json
+
+    rel = "ch3/metrics/conditionality.json"
+    if not (root / rel).is_file():
+        return not_measured([rel], f"missing: {rel}")
+    data = json.loads((root / rel).read_text())
+    try:
+        last = data["models"][model]["lengths"][-1]["optimal"]["summary"]["real_conditional"]
+        n = int(data["_meta"]["val_images"])
+    except (KeyError, IndexError, TypeError):
+        return not_measured([rel], f"{rel} has no optimal-D summary of the real conditional pairs of {model!r}")
+    k = round(float(last["images_judged_real"]) * n)
+    return share_of_flags(np.r_[np.ones(k), np.zeros(n - k)], "real conditional judged real", True, [rel], extra)
 
 
 @claim("C3.2", "ch3", "A contrario improves pix2pix image→depth (RMSE log, si-log, log10, AbsRel; 6 seeds).")
