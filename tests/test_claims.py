@@ -150,6 +150,30 @@ def test_c3_1_needs_the_a_contrario_d_to_accept_the_real_conditional_pairs(tmp_p
     assert "real conditional judged real" in fake["detail"]
 
 
+def test_c3_3_tests_convergence_on_the_curves_paired_by_step(tmp_path):
+    import json
+
+    (tmp_path / "ch3/per_image").mkdir(parents=True)
+    (tmp_path / "ch3/metrics").mkdir(parents=True)
+    items = pd.DataFrame({"item": range(30), "miou": np.linspace(0.3, 0.4, 30)})
+    items.to_csv(tmp_path / "ch3/per_image/label2image_baseline.csv", index=False)
+    items.assign(miou=items["miou"] + 0.02).to_csv(tmp_path / "ch3/per_image/label2image_acontrario.csv", index=False)
+
+    def curves(gain):   # step 0 shared; the a contrario curve `gain` above at every later step
+        base = {0: 0.1, 50: 0.2, 100: 0.3, 150: 0.33, 200: 0.35}
+        return {"models": {"baseline": {"history": [{"step": s, "miou": v} for s, v in base.items()]},
+                           "strategy1": {"history": [{"step": s, "miou": v + (gain(s) if s else 0.0)}
+                                                     for s, v in base.items()]}}}
+
+    (tmp_path / "ch3/metrics/label2image.json").write_text(json.dumps(curves(lambda s: 0.05)))
+    faster = evaluate_all(tmp_path)["C3.3"]
+    assert faster["verdict"] == "reproduced" and "steps [50, 100, 150, 200]" in faster["detail"]
+    # the same final gain, but a slower start: the convergence part fails and heads the verdict
+    (tmp_path / "ch3/metrics/label2image.json").write_text(json.dumps(curves(lambda s: -0.05)))
+    slower = evaluate_all(tmp_path)["C3.3"]
+    assert slower["verdict"] == "not reproduced" and slower["effect"] == pytest.approx(-0.05)
+
+
 def test_subset_gap_is_positive_when_the_worse_subset_is_worse(tmp_path):
     rng = np.random.default_rng(4)
     static = rng.uniform(0.08, 0.12, 120)

@@ -110,6 +110,16 @@ def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence
     return _combine(ivs, files, extra)
 
 
+def paired_values(baseline: Sequence[float], method: Sequence[float], metric: str, files: Sequence[str],
+                  extra: str = "") -> ClaimResult:
+    """``method`` beats ``baseline`` on values already paired (e.g. a training curve's evaluation
+    steps, read from a stage's summary), paired bootstrap."""
+    if len(baseline) == 0:
+        return _no_common_items(files)
+    iv = paired_bootstrap(np.asarray(baseline, dtype=float), np.asarray(method, dtype=float), LOWER_IS_BETTER[metric])
+    return _combine({metric: iv}, files, extra)
+
+
 def seeds_needed(differences: np.ndarray, power_z: float = 0.84, alpha_z: float = 1.96) -> int | None:
     """Seeds a paired comparison needs for an interval that excludes 0 at this effect and spread:
     ``((z_{1-a/2} + z_power) sd / mean)^2`` (95 % interval, 80 % power; normal approximation).

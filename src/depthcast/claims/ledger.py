@@ -19,6 +19,7 @@ from depthcast.claims.evidence import (
     grows_with,
     not_measured,
     paired_improvement,
+    paired_values,
     per_image,
     per_seed,
     seed_improvement,
@@ -88,8 +89,27 @@ def _c3_2(root: Path) -> ClaimResult:
 
 @claim("C3.3", "ch3", "A contrario improves label→image mIoU and converges faster.")
 def _c3_3(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch3", "label2image_baseline"), per_image("ch3", "label2image_acontrario"),
-                              ["miou"], extra="(tests the mIoU part; convergence speed is shown in fig:mIoU)")
+    final = paired_improvement(root, per_image("ch3", "label2image_baseline"), per_image("ch3", "label2image_acontrario"),
+                               ["miou"], extra="(final mIoU, per validation image)")
+    return all_of([final, _curve_gain(root, "ch3/metrics/label2image.json", "baseline", "strategy1", "miou")])
+
+
+def _curve_gain(root: Path, rel: str, baseline: str, method: str, metric: str) -> ClaimResult:
+    """Converges faster: ``method``'s validation curve (``models.<name>.history`` of ``rel``) lies
+    above ``baseline``'s, paired by evaluation step (the mean gain over the steps after the first
+    is the gain in area under the curve; step 0 is the shared initialisation)."""
+    import json
+
+    if not (root / rel).is_file():
+        return not_measured([rel], f"missing: {rel}")
+    models = json.loads((root / rel).read_text()).get("models", {})
+    try:
+        curves = [{int(h["step"]): float(h[metric]) for h in models[name]["history"]} for name in (baseline, method)]
+    except (KeyError, TypeError, ValueError):
+        return not_measured([rel], f"{rel} has no {metric} history of {baseline!r} and {method!r}")
+    steps = sorted(s for s in set(curves[0]) & set(curves[1]) if s > 0)
+    return paired_values([curves[0][s] for s in steps], [curves[1][s] for s in steps], metric, [rel],
+                         extra=f"(area under the {metric} curve, paired by evaluation step: steps {steps})")
 
 
 @claim("C3.4", "ch3", "A contrario improves class-conditional accuracy without worse IS/FID.")
