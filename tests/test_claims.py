@@ -100,7 +100,7 @@ def test_equivalence_within_a_margin(tmp_path):
 
 def test_ledger_without_results_is_all_not_measured(tmp_path):
     ledger = evaluate_all(tmp_path)
-    assert set(ledger) == set(REGISTRY) and len(ledger) == 20
+    assert set(ledger) == set(REGISTRY) and len(ledger) == 21
     for cid, c in ledger.items():
         assert c["verdict"] == "not measured yet", cid
         assert c["effect"] is None and c["interval"] is None and c["files"], cid
@@ -172,6 +172,18 @@ def test_c3_3_tests_convergence_on_the_curves_paired_by_step(tmp_path):
     (tmp_path / "ch3/metrics/label2image.json").write_text(json.dumps(curves(lambda s: -0.05)))
     slower = evaluate_all(tmp_path)["C3.3"]
     assert slower["verdict"] == "not reproduced" and slower["effect"] == pytest.approx(-0.05)
+
+
+def test_c3_8_pairs_the_high_resolution_models_by_architecture(tmp_path):
+    import json
+
+    (tmp_path / "ch3/metrics").mkdir(parents=True)
+    miou = {"pix2pixhd": 0.20, "spade": 0.30, "cc_fpse": 0.25}
+    models = {**{a: {"miou": v} for a, v in miou.items()}, **{f"{a}_acontrario": {"miou": v - 0.01} for a, v in miou.items()}}
+    (tmp_path / "ch3/metrics/high_resolution.json").write_text(json.dumps({"models": models}))
+    c38 = evaluate_all(tmp_path)["C3.8"]
+    assert c38["verdict"] == "not reproduced" and c38["effect"] == pytest.approx(-0.01)
+    assert "pix2pixhd, spade, cc_fpse" in c38["detail"]
 
 
 def test_subset_gap_is_positive_when_the_worse_subset_is_worse(tmp_path):

@@ -168,6 +168,24 @@ def _c3_7(root: Path) -> ClaimResult:
     return all_of(parts)
 
 
+@claim("C3.8", "ch3", "The a contrario variants of pix2pixHD, SPADE and CC-FPSE improve label→image mIoU "
+       "(tab:high_resolution).")
+def _c3_8(root: Path) -> ClaimResult:
+    # the stage summarises each model on the validation set (no per-image file): the pairs are the
+    # three architectures, each trained with and without the a contrario term
+    rel = "ch3/metrics/high_resolution.json"
+    if not (root / rel).is_file():
+        return not_measured([rel], f"missing: {rel}")
+    import json
+
+    models = json.loads((root / rel).read_text()).get("models", {})
+    archs = [a for a in ("pix2pixhd", "spade", "cc_fpse") if a in models and f"{a}_acontrario" in models]
+    if not archs:
+        return not_measured([rel], f"{rel} has no architecture trained both ways")
+    return paired_values([models[a]["miou"] for a in archs], [models[f"{a}_acontrario"]["miou"] for a in archs], "miou",
+                         [rel], extra=f"(paired by architecture: {', '.join(archs)}; validation-set mIoU of each)")
+
+
 # ------------------------------------------------------------------------------------ chapter 4
 @claim("C4.1", "ch4", "Piece-wise rigid instance poses improve depth, mostly on dynamic objects (A5 vs A6).")
 def _c4_1(root: Path) -> ClaimResult:
