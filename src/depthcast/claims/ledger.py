@@ -6,6 +6,7 @@ contract with the chapters' evaluation stages (see :mod:`depthcast.claims.eviden
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,12 @@ from depthcast.claims.evidence import (
 from depthcast.claims.registry import ClaimResult, claim
 
 DEPTH = ["abs_rel", "rmse", "rmse_log"]
+
+
+def _summary(root: Path, rel: str) -> dict | None:
+    """A stage's JSON summary under ``root`` (its metrics file), or None if it is not there."""
+    path = root / rel
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def _only_if(result: ClaimResult, precondition: ClaimResult, failed: str) -> ClaimResult:
@@ -66,12 +73,9 @@ def _real_conditional_accepted(root: Path, model: str, extra: str) -> ClaimResul
     """The share of validation images whose real conditional pair ``model``'s optimal D judges
     real, above one half (``ch3/metrics/conditionality.json``: the stage summarises them as a share
     of ``val_images``)."""
-    import json
-
     rel = "ch3/metrics/conditionality.json"
-    if not (root / rel).is_file():
+    if (data := _summary(root, rel)) is None:
         return not_measured([rel], f"missing: {rel}")
-    data = json.loads((root / rel).read_text())
     try:
         last = data["models"][model]["lengths"][-1]["optimal"]["summary"]["real_conditional"]
         n = int(data["_meta"]["val_images"])
@@ -98,11 +102,9 @@ def _curve_gain(root: Path, rel: str, baseline: str, method: str, metric: str) -
     """Converges faster: ``method``'s validation curve (``models.<name>.history`` of ``rel``) lies
     above ``baseline``'s, paired by evaluation step (the mean gain over the steps after the first
     is the gain in area under the curve; step 0 is the shared initialisation)."""
-    import json
-
-    if not (root / rel).is_file():
+    if (data := _summary(root, rel)) is None:
         return not_measured([rel], f"missing: {rel}")
-    models = json.loads((root / rel).read_text()).get("models", {})
+    models = data.get("models", {})
     try:
         curves = [{int(h["step"]): float(h[metric]) for h in models[name]["history"]} for name in (baseline, method)]
     except (KeyError, TypeError, ValueError):
@@ -124,12 +126,9 @@ def _c3_4(root: Path) -> ClaimResult:
 def _set_level(root: Path, rel: str, keys: tuple[str, ...], extra: str) -> ClaimResult:
     """Set-level effects whose bootstrap intervals the stage computed (``comparison`` in ``rel``),
     under the ledger's verdict rule (interval above 0 → reproduced, below → not reproduced)."""
-    import json
-
-    path = root / rel
-    if not path.is_file():
+    if (data := _summary(root, rel)) is None:
         return not_measured([rel], f"missing: {rel}")
-    comp = json.loads(path.read_text()).get("comparison", {})
+    comp = data.get("comparison", {})
     if not all(k in comp for k in keys):
         return not_measured([rel], f"{rel} has no comparison.{'/'.join(keys)}")
     verdicts = [VERDICT_OF_SIGN[1 if comp[k]["low"] > 0 else -1 if comp[k]["high"] < 0 else 0] for k in keys]
@@ -174,11 +173,9 @@ def _c3_8(root: Path) -> ClaimResult:
     # the stage summarises each model on the validation set (no per-image file): the pairs are the
     # three architectures, each trained with and without the a contrario term
     rel = "ch3/metrics/high_resolution.json"
-    if not (root / rel).is_file():
+    if (data := _summary(root, rel)) is None:
         return not_measured([rel], f"missing: {rel}")
-    import json
-
-    models = json.loads((root / rel).read_text()).get("models", {})
+    models = data.get("models", {})
     archs = [a for a in ("pix2pixhd", "spade", "cc_fpse") if a in models and f"{a}_acontrario" in models]
     if not archs:
         return not_measured([rel], f"{rel} has no architecture trained both ways")

@@ -93,14 +93,13 @@ class StateCache:
         return predict
 
 
-def depth_model(model: STDepthFormer, variant: Ch6VariantConfig, params: Params, target: int,
-                cache: StateCache | None = None, scored_at: int | None = None) -> DepthModel:
-    """State ``D_{t+target}`` as the evaluation sees it: the context ending at the test frame in,
-    scored against the GT of ``t + scored_at`` (default ``target``); the stereo-trained variant is
-    metric (no median scaling). ``cache``: where the states of earlier passes are kept."""
-    predict = cache.predictor(target) if cache else stdepth_predictor(model, target, evaluation_min_depth(model, variant, params))
-    return DepthModel(family="ch6_stdepthformer", predict=predict, input_offsets=context_offsets(model.context),
-                      median_scaling=not variant.stereo, target_offset=target if scored_at is None else scored_at)
+def depth_model(cache: StateCache, variant: Ch6VariantConfig, target: int, scored_at: int | None = None) -> DepthModel:
+    """State ``D_{t+target}`` of the cache's model as the evaluation sees it: the context ending at
+    the test frame in, scored against the GT of ``t + scored_at`` (default ``target``); the
+    stereo-trained variant is metric (no median scaling)."""
+    return DepthModel(family="ch6_stdepthformer", predict=cache.predictor(target),
+                      input_offsets=context_offsets(cache.model.context), median_scaling=not variant.stereo,
+                      target_offset=target if scored_at is None else scored_at)
 
 
 def _evaluate_into(model: DepthModel, params: Params, variant: str, state: str, results: Path) -> dict:
@@ -130,17 +129,15 @@ def evaluate_variant(params: Params, name: str, run_dir: Path | None = None, res
     cache = StateCache(model, evaluation_min_depth(model, variant, params))
     out = {}
     for target in variant.scored:
-        out[target] = _evaluate_into(depth_model(model, variant, params, target, cache), params, name, f"t{target}",
-                                     results)
+        out[target] = _evaluate_into(depth_model(cache, variant, target), params, name, f"t{target}", results)
     later = [n for n in variant.scored if n > 0]
     if 0 in variant.scored and later:   # the present depth reused as the forecast of each later frame
         for n in later:
-            _evaluate_into(depth_model(model, variant, params, 0, cache, scored_at=n), params, name, f"t0_as_t{n}",
-                           results)
+            _evaluate_into(depth_model(cache, variant, 0, scored_at=n), params, name, f"t0_as_t{n}", results)
         atomic_write_json(results / "ch6" / "metrics" / name / "horizon.json", state_change(cache, later))
     if variant.stereo and 0 in variant.scored:   # the stereo model's scale against the GT: what median scaling would do
-        _evaluate_into(dataclasses.replace(depth_model(model, variant, params, 0, cache), median_scaling=True), params,
-                       name, "t0_median_scaled", results)
+        _evaluate_into(dataclasses.replace(depth_model(cache, variant, 0), median_scaling=True), params, name,
+                       "t0_median_scaled", results)
     if variant.state_predictor == "vae":
         atomic_write_json(results / "ch6" / "metrics" / name / "vae_spread.json",
                           vae_spread(model, params, max(variant.scored)))

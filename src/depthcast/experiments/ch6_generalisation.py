@@ -71,7 +71,7 @@ def models(params: Params) -> dict[str, DepthModel]:
             raise ValueError(f"ch6.generalisation.variants: {name!r} forecasts {variant.targets}; the study "
                              "compares depth inference (targets [0])")
         # the cache: KITTI told f = 1 px shows a model that does not read K the frames it has seen
-        out[name] = depth_model(model, variant, params, 0, cache=StateCache(model, evaluation_min_depth(model, variant, params)))
+        out[name] = depth_model(StateCache(model, evaluation_min_depth(model, variant, params)), variant, 0)
     out[COST_VOLUME] = cost_volume_model(params)
     out[CONSTANT] = constant_map()
     return out
