@@ -424,6 +424,7 @@ ch5:
     - 256
     decoder: monodepth2
     decoder_weights: runs/ch4/monodepth2/model.safetensors
+    pose_decoder_weights: runs/ch4/monodepth2/model.safetensors
     embed_channels: 64
     d_model: 256
     heads: 4

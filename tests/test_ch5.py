@@ -57,7 +57,7 @@ def test_temporal_encoding_gives_the_present_the_same_code_for_any_k():
 def test_every_variant_forecasts_full_resolution_depth_and_a_pose(variant, decoder):
     p = preset("smoke")
     net = p.ch5.model.model_copy(update={"encoder_weights": None, "pose_weights": None, "decoder_weights": None,
-                                         "decoder": decoder})
+                                         "pose_decoder_weights": None, "decoder": decoder})
     v = p.ch5.variants[variant]
     model = build_forecaster(net, v, 4, (64, 192))
     disps, (axis_angle, translation) = model(torch.rand(2, 4, 3, 64, 192))
@@ -342,7 +342,8 @@ def test_the_forecaster_starts_as_the_single_frame_model_it_is_given(tmp_path):
     save_file({k: v.contiguous() for k, v in single.state_dict().items()}, str(weights))
     save_file({k: v.contiguous() for k, v in single.encoder.net.state_dict().items()}, str(encoder))
     net = p.ch5.model.model_copy(update={"encoder_weights": str(encoder), "pose_weights": None,
-                                         "decoder_weights": str(weights), "decoder": "monodepth2"})
+                                         "decoder_weights": str(weights), "pose_decoder_weights": None,
+                                         "decoder": "monodepth2"})
     model = build_forecaster(net, OURS, 4, (64, 192)).eval()
     context = torch.rand(1, 4, 3, 64, 192)
     with torch.no_grad():
@@ -350,6 +351,42 @@ def test_the_forecaster_starts_as_the_single_frame_model_it_is_given(tmp_path):
                                    atol=1e-5, rtol=1e-4)
     with pytest.raises(ValueError, match="transposed decoder has no trained counterpart"):
         build_forecaster(net.model_copy(update={"decoder": "transposed"}), OURS, 4, (64, 192))
+
+
+@pytest.mark.parametrize("horizon", [5, 10])
+def test_the_forecast_pose_starts_as_the_pair_network_extrapolated_at_constant_velocity(tmp_path, horizon):
+    """Started from a frame-pair pose network (encoder tiled over the context, decoder output scaled
+    by n), the forecast motion of the context (a, b, a, b) is exactly n times the pair network's
+    motion of (a, b): the tiled first convolution sees (A a + B b + A a + B b) / 2 = A a + B b."""
+    from safetensors.torch import save_file
+
+    from depthcast.depthkit.monodepth import MonocularDepthPose
+
+    p = preset("smoke")
+    torch.manual_seed(0)
+    single = MonocularDepthPose(p.ch4.model.model_copy(update={"encoder_weights": None, "pose_weights": None}))
+    with torch.no_grad():   # a trained-looking pose network: outputs well away from zero
+        single.pose.decoder[-1].bias.copy_(torch.tensor([0.5, -1.0, 2.0, 3.0, -4.0, 20.0]))
+    single.eval()
+    weights, pose_encoder = tmp_path / "model.safetensors", tmp_path / "pose_encoder.safetensors"
+    save_file({k: v.contiguous() for k, v in single.state_dict().items()}, str(weights))
+    save_file({k: v.contiguous() for k, v in single.pose.encoder.net.state_dict().items()}, str(pose_encoder))
+    net = p.ch5.model.model_copy(update={"encoder_weights": None, "decoder_weights": None, "decoder": "monodepth2",
+                                         "pose_weights": str(pose_encoder), "pose_decoder_weights": str(weights),
+                                         "pose_width": 256})
+    a, b = torch.rand(2, 3, 64, 192), torch.rand(2, 3, 64, 192)
+    with torch.no_grad():
+        pair = single.pose(a, b)
+        for variant in (OURS, p.ch5.variants["forecast_monodepth2_500ms"]):
+            model = build_forecaster(net, variant.model_copy(update={"horizon": horizon}), 4, (64, 192)).eval()
+            forecast = model(torch.stack([a, b, a, b], dim=1))[1]
+            for got, one_step in zip(forecast, pair):
+                torch.testing.assert_close(got, horizon * one_step, atol=1e-5, rtol=1e-4)
+            assert forecast[1].abs().max() > 0.1   # not the near-identity pose of a fresh decoder
+    scratch = build_forecaster(net.model_copy(update={"pose_decoder_weights": None}), OURS, 4, (64, 192)).eval()
+    with torch.no_grad():
+        fresh = scratch(torch.stack([a, b, a, b], dim=1))[1]
+    assert not torch.allclose(fresh[1], horizon * pair[1], atol=1e-3)   # the check can fail
 
 
 def test_a_horizon_longer_than_the_drives_and_a_missing_context_frame_are_one_clear_error(tiny_street, tmp_path):

@@ -275,6 +275,9 @@ class Ch5NetConfig(Section):
     decoder: Literal["transposed", "monodepth2"]
     # a trained Monodepth2-style model's weights (its "decoder." tensors are read); null = from scratch
     decoder_weights: str | None
+    # a trained Monodepth2-style model's weights whose frame-pair pose decoder ("pose.decoder.") starts
+    # the forecast pose decoder, its output scaled by the horizon (constant velocity); null = from scratch
+    pose_decoder_weights: str | None
     embed_channels: PositiveInt        # the TAM's embedding projection: 1x1 conv to this, then linear
     d_model: PositiveInt               # thesis 2048
     heads: PositiveInt                 # thesis 16
@@ -890,7 +893,7 @@ def _ch5(name: str) -> dict:
     if name == "paper":
         net = dict(encoder="resnet34", encoder_weights=None, pose_encoder="resnet34", pose_weights=None,
                    decoder_channels=[16, 32, 64, 128, 256], decoder="transposed", decoder_weights=None,
-                   embed_channels=128, d_model=2048, heads=16, layers=3,
+                   pose_decoder_weights=None, embed_channels=128, d_model=2048, heads=16, layers=3,
                    ffn=2048, pose_width=256, min_depth=0.1, max_depth=100.0)
         steps = 20 * 19_905 // 8
         return dict(context=4, model=net, loss=_OBJECTIVE, train=train(8, 1e-4, steps, 5000, 100, 8, "auto", False),
@@ -904,7 +907,7 @@ def _ch5(name: str) -> dict:
     # from the chapter-4 baseline's (the TAM's map enters through zero weights: ours starts as D(t))
     net = dict(encoder="resnet18", encoder_weights=TRUNK_DEPTH_WEIGHTS, pose_encoder="resnet18",
                pose_weights=TRUNK_POSE_WEIGHTS, decoder_channels=[16, 32, 64, 128, 256], decoder="monodepth2",
-               decoder_weights=TRUNK_MODEL_WEIGHTS,
+               decoder_weights=TRUNK_MODEL_WEIGHTS, pose_decoder_weights=TRUNK_MODEL_WEIGHTS,
                embed_channels=16 if smoke else 64, d_model=32 if smoke else 256, heads=4, layers=1 if smoke else 3,
                ffn=64 if smoke else 512, pose_width=64 if smoke else 256, min_depth=0.1, max_depth=100.0)
     if smoke:

@@ -54,6 +54,13 @@ class Forecaster(nn.Module):
         return self(context)[0]
 
 
+def context_pose_net(cfg: Ch5NetConfig, variant: Ch5VariantConfig, context: int) -> ContextPoseNet:
+    """The forecast pose network of both families, its decoder started (when ``pose_decoder_weights``
+    names a trained model) as the constant-velocity extrapolation over the variant's horizon."""
+    return ContextPoseNet(cfg.pose_encoder, context, cfg.pose_weights, cfg.pose_width,
+                          decoder_weights=cfg.pose_decoder_weights, horizon=variant.horizon)
+
+
 class TAMForecaster(Forecaster):
     """The thesis's forecaster (fig:icpr_architecture): encoder per frame -> TAM -> decoder; pose net.
 
@@ -85,7 +92,7 @@ class TAMForecaster(Forecaster):
                                            variant.scales)
         self.shared_encoder = variant.shared_encoder
         self.pose = (SharedFeaturePose(c, context, cfg.pose_width) if variant.shared_encoder
-                     else ContextPoseNet(cfg.pose_encoder, context, cfg.pose_weights, cfg.pose_width))
+                     else context_pose_net(cfg, variant, context))
 
     def forward(self, context: torch.Tensor) -> tuple[list[torch.Tensor], Pose]:
         self._check(context)
@@ -112,7 +119,7 @@ class ForecastMonodepth2(Forecaster):
                                     reductions=self.encoder.reductions)
         if cfg.decoder_weights is not None:
             load_decoder(self.decoder, cfg.decoder_weights)
-        self.pose = ContextPoseNet(cfg.pose_encoder, context, cfg.pose_weights, cfg.pose_width)
+        self.pose = context_pose_net(cfg, variant, context)
 
     def forward(self, context: torch.Tensor) -> tuple[list[torch.Tensor], Pose]:
         self._check(context)

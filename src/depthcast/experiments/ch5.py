@@ -103,7 +103,7 @@ def _train(params: Params, model: nn.Module, objective_: Objective, dataset: Sni
 
 # ------------------------------------------------------------------------------ depth forecasting
 #: the ``ch5.model`` keys naming the files a forecaster starts from
-WEIGHT_KEYS = ("encoder_weights", "pose_weights", "decoder_weights")
+WEIGHT_KEYS = ("encoder_weights", "pose_weights", "decoder_weights", "pose_decoder_weights")
 
 
 def build_model(params: Params, variant: Ch5VariantConfig, weights: bool = True) -> Forecaster:

@@ -183,6 +183,19 @@ def load_decoder(decoder: nn.Module, path, prefix: str = "decoder.") -> None:
     decoder.load_state_dict(state)
 
 
+def load_pose_decoder(decoder: nn.Sequential, path, steps: int, prefix: str = "pose.decoder.") -> None:
+    """Start a forecast pose decoder from a trained frame-pair pose network's (the ``pose.decoder.*``
+    tensors of a Monodepth2-style model, e.g. the chapter-4 baseline), with its output layer scaled
+    by ``steps``: the pair network gives the motion of one frame step, and ``steps`` of them at
+    constant velocity are the motion of t -> t+n (exact for the translation, to first order for
+    the rotation). A forecaster so started predicts the constant-velocity extrapolation of the
+    context's motion, and learns from there."""
+    load_decoder(decoder, path, prefix=prefix)
+    with torch.no_grad():
+        decoder[-1].weight.mul_(steps)
+        decoder[-1].bias.mul_(steps)
+
+
 class ContextPoseNet(nn.Module):
     """The forecasting pose network (thesis: a ResNet feature extractor + Monodepth2's pose decoder
     on the context frames only): the ``frames`` context images stacked on the channels.
@@ -190,15 +203,19 @@ class ContextPoseNet(nn.Module):
     ``forward(context)`` -> ``(axis_angle, translation)`` ``(B, 3)`` each: the forecast motion
     ``^{t+n}T_t`` that maps points of the present camera into the camera of ``t + n``. ``weights``:
     a local encoder file, e.g. a frame-pair pose encoder's (:func:`load_tiled` spreads its kernels
-    over the context).
+    over the context); ``decoder_weights``: a trained Monodepth2-style model whose pose decoder
+    starts this one, extrapolated ``horizon`` frames ahead (:func:`load_pose_decoder`).
     """
 
-    def __init__(self, encoder: str, frames: int, weights=None, width: int = 256):
+    def __init__(self, encoder: str, frames: int, weights=None, width: int = 256, decoder_weights=None,
+                 horizon: int = 1):
         super().__init__()
         self.encoder = Encoder(encoder, in_chans=3 * frames)
         if weights is not None:
             load_tiled(self.encoder, weights)
         self.decoder = pose_decoder(self.encoder.channels[-1], width)
+        if decoder_weights is not None:
+            load_pose_decoder(self.decoder, decoder_weights, horizon)
 
     def forward(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return pose_from_map(self.decoder(self.encoder(context.flatten(1, 2))[-1]))
