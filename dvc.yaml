@@ -793,121 +793,79 @@ stages:
     outs:
       - runs/references/copy_last_scan.json
 
-  evaluate_ch5_copy_last:
-    foreach:
-      500ms: 5
-      1s: 10
-    do:
-      cmd: >-
-        python -m depthcast evaluate --chapter ch5 --model copy_last_${key} --family copy_last_scan
-        --run-dir runs/references --target-offset ${item}
-      deps:
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
-        - src/depthcast/models/registry.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/data/formats/synth_gt.py
-        - src/depthcast/data/formats/kitti_odometry.py
-        - data/synth/kitti
-        - src/depthcast/evaluation/references.py
-        - runs/references/copy_last_scan.json
-      params:
-        - data.kitti_root
-        - data.height
-        - data.width
-        - eval
-      metrics:
-        - results/ch5/metrics/copy_last_${key}.json:
-            cache: false
-      outs:
-        - results/ch5/per_image/copy_last_${key}.csv:
-            cache: false
-        - results/ch5/samples/copy_last_${key}.npz:
-            cache: false
-
-  evaluate_ch5_train_mean:
-    foreach:
-      500ms: 5
-      1s: 10
-    do:
-      cmd: >-
-        python -m depthcast evaluate --chapter ch5 --model train_mean_${key} --family train_mean
-        --run-dir runs/references --target-offset ${item}
-      deps:
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
-        - src/depthcast/models/registry.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/data/formats/synth_gt.py
-        - src/depthcast/data/formats/kitti_odometry.py
-        - data/synth/kitti
-        - src/depthcast/evaluation/references.py
-        - runs/references/train_mean.json
-      params:
-        - data.kitti_root
-        - data.height
-        - data.width
-        - eval
-      metrics:
-        - results/ch5/metrics/train_mean_${key}.json:
-            cache: false
-      outs:
-        - results/ch5/per_image/train_mean_${key}.csv:
-            cache: false
-        - results/ch5/samples/train_mean_${key}.npz:
-            cache: false
-
-  evaluate_ch5_depth_t:
-    foreach:
-      500ms: 5
-      1s: 10
-    do:
-      cmd: >-
-        python -m depthcast evaluate --chapter ch5 --model depth_t_${key} --family monodepth2
-        --run-dir runs/ch4/monodepth2 --target-offset ${item}
-      deps:
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
-        - src/depthcast/models/registry.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/data/formats/synth_gt.py
-        - src/depthcast/data/formats/kitti_odometry.py
-        - data/synth/kitti
-        - src/depthcast/experiments/ch4.py
-        - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/monodepth.py
-        - src/depthcast/depthkit/validation.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
-        - src/depthcast/geometry
-        - runs/ch4/monodepth2
-      params:
-        - data.kitti_root
-        - data.height
-        - data.width
-        - eval
-        - ch4.model
-      metrics:
-        - results/ch5/metrics/depth_t_${key}.json:
-            cache: false
-      outs:
-        - results/ch5/per_image/depth_t_${key}.csv:
-            cache: false
-        - results/ch5/samples/depth_t_${key}.npz:
-            cache: false
+  # One process for the six: each is a few seconds of scoring after a Python and torch start as long.
+  evaluate_ch5_references:
+    cmd: python -m depthcast ch5-references
+    deps:
+      - src/depthcast/experiments/ch5_references.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - data/synth/kitti
+      - src/depthcast/evaluation/references.py
+      - runs/references/copy_last_scan.json
+      - runs/references/train_mean.json
+      # depth_t: the chapter-4 baseline
+      - src/depthcast/experiments/ch4.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/monodepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/geometry
+      - runs/ch4/monodepth2
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch4.model
+    metrics:
+      - results/ch5/metrics/copy_last_500ms.json:
+          cache: false
+      - results/ch5/metrics/copy_last_1s.json:
+          cache: false
+      - results/ch5/metrics/train_mean_500ms.json:
+          cache: false
+      - results/ch5/metrics/train_mean_1s.json:
+          cache: false
+      - results/ch5/metrics/depth_t_500ms.json:
+          cache: false
+      - results/ch5/metrics/depth_t_1s.json:
+          cache: false
+    outs:
+      - results/ch5/per_image/copy_last_500ms.csv:
+          cache: false
+      - results/ch5/samples/copy_last_500ms.npz:
+          cache: false
+      - results/ch5/per_image/copy_last_1s.csv:
+          cache: false
+      - results/ch5/samples/copy_last_1s.npz:
+          cache: false
+      - results/ch5/per_image/train_mean_500ms.csv:
+          cache: false
+      - results/ch5/samples/train_mean_500ms.npz:
+          cache: false
+      - results/ch5/per_image/train_mean_1s.csv:
+          cache: false
+      - results/ch5/samples/train_mean_1s.npz:
+          cache: false
+      - results/ch5/per_image/depth_t_500ms.csv:
+          cache: false
+      - results/ch5/samples/depth_t_500ms.npz:
+          cache: false
+      - results/ch5/per_image/depth_t_1s.csv:
+          cache: false
+      - results/ch5/samples/depth_t_1s.npz:
+          cache: false
 
   # tab:pose: the forecaster and a non-forecasting Monodepth2-style pose network, both from
   # scratch on odometry 00-08, scored by the ATE on 09/10 (depthcast.evaluation.odometry).
@@ -953,113 +911,116 @@ stages:
       outs:
         - runs/ch5/pose_${item}
 
+  # tab:pose's three rows in one process (each is seconds of scoring after a Python and torch start).
   evaluate_ch5_pose:
-    foreach: [ours, monodepth2]
-    do:
-      cmd: python -m depthcast ch5-pose evaluate ${item}
-      deps:
-        - src/depthcast/evaluation/odometry.py
-        - src/depthcast/metrics/pose.py
-        - src/depthcast/experiments/ch5.py
-        - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/forecast.py
-        - src/depthcast/depthkit/monodepth.py
-        - src/depthcast/data/odometry_frames.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_odometry.py
-        - src/depthcast/geometry
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
-        - src/depthcast/models/forecaster.py
-        - data/synth/kitti_odometry
-        - runs/ch5/pose_${item}
-      params:
-        - data.kitti_odometry_root
-        - data.height
-        - data.width
-        - ch4.model
-        - ch5.context
-        - ch5.model
-        - ch5.loss
-        - ch5.pose
-      metrics:
-        - results/ch5/pose/${item}.json:
-            cache: false
-      outs:
-        - results/ch5/per_image/pose_${item}_ate.csv:
-            cache: false
-
-  evaluate_ch5_pose_mean_odometry:
-    cmd: python -m depthcast ch5-pose evaluate mean_odometry
+    cmd: python -m depthcast ch5-pose evaluate ours monodepth2 mean_odometry
     deps:
       - src/depthcast/evaluation/odometry.py
       - src/depthcast/metrics/pose.py
+      - src/depthcast/experiments/ch5.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/forecast.py
+      - src/depthcast/depthkit/monodepth.py
       - src/depthcast/data/odometry_frames.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/geometry
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/forecaster.py
       - data/synth/kitti_odometry
+      - runs/ch5/pose_ours
+      - runs/ch5/pose_monodepth2
     params:
       - data.kitti_odometry_root
+      - data.height
+      - data.width
+      - ch4.model
       - ch5.context
+      - ch5.model
+      - ch5.loss
       - ch5.pose
     metrics:
+      - results/ch5/pose/ours.json:
+          cache: false
+      - results/ch5/pose/monodepth2.json:
+          cache: false
       - results/ch5/pose/mean_odometry.json:
           cache: false
     outs:
+      - results/ch5/per_image/pose_ours_ate.csv:
+          cache: false
+      - results/ch5/per_image/pose_monodepth2_ate.csv:
+          cache: false
       - results/ch5/per_image/pose_mean_odometry_ate.csv:
           cache: false
 
   # Does the forecaster forecast? Fed a still context, scored against the GT of t, and its
-  # forecast pose against the true t -> t+n motion (depthcast.experiments.ch5_diagnosis).
+  # forecast pose against the true t -> t+n motion (depthcast.experiments.ch5_diagnosis); ours and
+  # ForecastMonodepth2 at 0.5 s in one process.
   diagnose_ch5:
-    foreach: [ours_500ms, forecast_monodepth2_500ms]
-    do:
-      cmd: python -m depthcast ch5-diagnose ${item}
-      deps:
-        - src/depthcast/experiments/ch5_diagnosis.py
-        - src/depthcast/experiments/ch5.py
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/data/formats/synth_gt.py
-        - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/forecast.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
-        - src/depthcast/models/forecaster.py
-        - src/depthcast/geometry
-        - data/synth/kitti
-        - runs/ch5/${item}
-      params:
-        - data.kitti_root
-        - data.height
-        - data.width
-        - eval
-        - ch5.context
-        - ch5.model
-        - ch5.variants.${item}
-      metrics:
-        - results/ch5/diagnosis/${item}.json:
-            cache: false
-      outs:
-        - results/ch5/metrics/still_context_${item}.json:
-            cache: false
-        - results/ch5/per_image/still_context_${item}.csv:
-            cache: false
-        - results/ch5/samples/still_context_${item}.npz:
-            cache: false
-        - results/ch5/metrics/${item}_at_t.json:
-            cache: false
-        - results/ch5/per_image/${item}_at_t.csv:
-            cache: false
-        - results/ch5/samples/${item}_at_t.npz:
-            cache: false
+    cmd: python -m depthcast ch5-diagnose ours_500ms forecast_monodepth2_500ms
+    deps:
+      - src/depthcast/experiments/ch5_diagnosis.py
+      - src/depthcast/experiments/ch5.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/forecast.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/forecaster.py
+      - src/depthcast/geometry
+      - data/synth/kitti
+      - runs/ch5/ours_500ms
+      - runs/ch5/forecast_monodepth2_500ms
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch5.context
+      - ch5.model
+      - ch5.variants.ours_500ms
+      - ch5.variants.forecast_monodepth2_500ms
+    metrics:
+      - results/ch5/diagnosis/ours_500ms.json:
+          cache: false
+      - results/ch5/diagnosis/forecast_monodepth2_500ms.json:
+          cache: false
+    outs:
+      - results/ch5/metrics/still_context_ours_500ms.json:
+          cache: false
+      - results/ch5/per_image/still_context_ours_500ms.csv:
+          cache: false
+      - results/ch5/samples/still_context_ours_500ms.npz:
+          cache: false
+      - results/ch5/metrics/ours_500ms_at_t.json:
+          cache: false
+      - results/ch5/per_image/ours_500ms_at_t.csv:
+          cache: false
+      - results/ch5/samples/ours_500ms_at_t.npz:
+          cache: false
+      - results/ch5/metrics/still_context_forecast_monodepth2_500ms.json:
+          cache: false
+      - results/ch5/per_image/still_context_forecast_monodepth2_500ms.csv:
+          cache: false
+      - results/ch5/samples/still_context_forecast_monodepth2_500ms.npz:
+          cache: false
+      - results/ch5/metrics/forecast_monodepth2_500ms_at_t.json:
+          cache: false
+      - results/ch5/per_image/forecast_monodepth2_500ms_at_t.csv:
+          cache: false
+      - results/ch5/samples/forecast_monodepth2_500ms_at_t.npz:
+          cache: false
 
   notebook_ch5:
     cmd: python -m depthcast notebook ch5

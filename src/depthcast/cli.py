@@ -121,28 +121,41 @@ def _ch5_pose(args) -> int:
     p = load_params(args.params)
     cfg = p.ch5.pose
     if args.step == "train":
-        metrics = ch5.train_pose(p, args.model)
-        print(f"ch5/pose_{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
+        for name in args.models:
+            metrics = ch5.train_pose(p, name)
+            print(f"ch5/pose_{name}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
         return 0
     frames = OdometryFrames(p.data.root("kitti_odometry"), p.data.height, p.data.width)
-    if args.model == "mean_odometry":
-        step, meta = odometry.mean_step_predictor(frames, cfg.train_sequences, cfg.horizon)
-    else:
-        step, meta = ch5.pose_step_predictor(p, args.model, frames), {}
-    result = odometry.evaluate_pose(step, frames, cfg.test_sequences, p.ch5.context, cfg.horizon, name=args.model,
-                                    meta=meta)
-    ates = ", ".join(f"{s} {r['ate_mean']:.4f} ± {r['ate_std']:.4f}" for s, r in result["sequences"].items())
-    print(f"ch5/pose {args.model}: ATE {ates}; translation cosine {result['translation_cosine']['mean']:.3f}")
+    for name in args.models:   # one process for every model: each takes seconds, a Python start as long
+        if name == "mean_odometry":
+            step, meta = odometry.mean_step_predictor(frames, cfg.train_sequences, cfg.horizon)
+        else:
+            step, meta = ch5.pose_step_predictor(p, name, frames), {}
+        result = odometry.evaluate_pose(step, frames, cfg.test_sequences, p.ch5.context, cfg.horizon, name=name,
+                                        meta=meta)
+        ates = ", ".join(f"{s} {r['ate_mean']:.4f} ± {r['ate_std']:.4f}" for s, r in result["sequences"].items())
+        print(f"ch5/pose {name}: ATE {ates}; translation cosine {result['translation_cosine']['mean']:.3f}")
     return 0
 
 
 def _ch5_diagnose(args) -> int:
     from depthcast.experiments import ch5_diagnosis
 
-    out = ch5_diagnosis.diagnose(load_params(args.params), args.model)
-    print(f"ch5/{args.model}: AbsRel with a still context {out['abs_rel']['still_context']:.4f}, scored against "
-          f"the GT of t {out['abs_rel']['scored_at_t']:.4f}; forecast translation cosine "
-          f"{out['translation_cosine']['mean']:.3f}, rotation error {out['rotation_error_deg']['mean']:.2f} deg")
+    p = load_params(args.params)
+    for name in args.models:
+        out = ch5_diagnosis.diagnose(p, name)
+        print(f"ch5/{name}: AbsRel with a still context {out['abs_rel']['still_context']:.4f}, scored against "
+              f"the GT of t {out['abs_rel']['scored_at_t']:.4f}; forecast translation cosine "
+              f"{out['translation_cosine']['mean']:.3f}, rotation error {out['rotation_error_deg']['mean']:.2f} deg")
+    return 0
+
+
+def _ch5_references(args) -> int:
+    from depthcast.experiments.ch5_references import evaluate_references
+
+    for name, result in evaluate_references(load_params(args.params)).items():
+        print(f"ch5/{name}: AbsRel all {result['all']['abs_rel']:.4f} ({result['_meta']['n_images']} images, "
+              f"GT of t+{result['_meta']['target_offset']})")
     return 0
 
 
@@ -267,10 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("ch5-pose", _ch5_pose, "stage: train a tab:pose model on odometry 00-08 into runs/ch5/pose_MODEL, "
                 "or score one on 09/10 into results/ch5/pose/MODEL.json")
     p.add_argument("step", choices=("train", "evaluate"))
-    p.add_argument("model", help="ours | monodepth2 (train, evaluate) | mean_odometry (evaluate)")
+    p.add_argument("models", nargs="+", choices=("ours", "monodepth2", "mean_odometry"), metavar="MODEL",
+                   help="ours | monodepth2 (train, evaluate) | mean_odometry (evaluate); several in one process")
     p = command("ch5-diagnose", _ch5_diagnose, "stage: does a chapter-5 forecaster forecast? (still context, "
                 "scored at t, forecast pose direction) into results/ch5/diagnosis/MODEL.json")
-    p.add_argument("model", help="a key of ch5.variants")
+    p.add_argument("models", nargs="+", metavar="MODEL", help="keys of ch5.variants")
+    command("ch5-references", _ch5_references, "stage: score tab:depth-accuracy's reference rows (copy-last scan, "
+            "train mean, the baseline's D(t)) at 0.5 s and 1 s into results/ch5/{metrics,per_image,samples}/")
     p = command("ch6-evaluate", _ch6_evaluate, "stage: score each of the scored states of a chapter-6 variant into "
                 "results/ch6/{metrics,per_image,samples}/MODEL/tTGT.* (E2 also vae_spread.json)")
     p.add_argument("model", help="a key of ch6.variants")
