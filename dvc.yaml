@@ -867,8 +867,9 @@ stages:
       - results/ch5/samples/depth_t_1s.npz:
           cache: false
 
-  # tab:pose: the forecaster and a non-forecasting Monodepth2-style pose network, both from
-  # scratch on odometry 00-08, scored by the ATE on 09/10 (depthcast.evaluation.odometry).
+  # tab:pose: the forecaster and a non-forecasting Monodepth2-style pose network trained on odometry
+  # 00-08 (from scratch, or with ch5.pose.warm_start from the chapter-4 baseline), scored by the ATE
+  # on 09/10 (depthcast.evaluation.odometry).
   train_ch5_pose:
     foreach: [ours, monodepth2]
     do:
@@ -893,6 +894,10 @@ stages:
         - src/depthcast/models/forecaster.py
         - src/depthcast/training
         - data/synth/kitti_odometry
+        # ch5.pose.warm_start: both start from the chapter-4 baseline (cpu / smoke)
+        - runs/ch4/monodepth2/depth_encoder.safetensors
+        - runs/ch4/monodepth2/pose_encoder.safetensors
+        - runs/ch4/monodepth2/model.safetensors
       params:
         - seed
         - data.kitti_odometry_root

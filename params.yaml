@@ -442,11 +442,11 @@ ch5:
     upsample: true
   train:
     batch_size: 4
-    lr: 0.0002
+    lr: 5.0e-05
     weight_decay: 0.0
-    max_steps: 100
-    checkpoint_every: 50
-    log_every: 10
+    max_steps: 30
+    checkpoint_every: 30
+    log_every: 5
     num_workers: 0
     device: cpu
     deterministic: true
@@ -454,7 +454,7 @@ ch5:
   threads: 2
   lr_decay_at: 0.75
   augment: true
-  automask_warmup: 30
+  automask_warmup: 10
   variants:
     ours_500ms:
       family: tam
@@ -527,13 +527,14 @@ ch5:
     - 9
     - 10
     horizon: 5
+    warm_start: true
     train:
       batch_size: 4
-      lr: 0.0002
+      lr: 5.0e-05
       weight_decay: 0.0
-      max_steps: 100
-      checkpoint_every: 50
-      log_every: 10
+      max_steps: 30
+      checkpoint_every: 30
+      log_every: 5
       num_workers: 0
       device: cpu
       deterministic: true

@@ -476,7 +476,10 @@ pose_cols_order = [SOURCE, "method", "forecasting"] + [f"Seq.{s} ATE {x}" for s 
 table(pd.DataFrame(pose_rows, columns=pose_cols_order), "tab:pose",
       f"ATE (mean and std over snippets of 5 poses {pose_horizon} frames apart, i.e. 4 forecast steps, scale-aligned "
       f"as in the SfMLearner protocol) on odometry sequences 09 and 10; measured: the "
-      f"synthetic odometry sequences, {SETUP}; thesis: KITTI odometry, trained from scratch on 00–08."
+      f"synthetic odometry sequences, {SETUP}, both networks "
+      + ("started from the chapter-4 baseline (ch5.pose.warm_start: the synthetic raw drives it was trained on are "
+         "not the odometry sequences)" if params.ch5.pose.warm_start else "trained from scratch")
+      + " on 00–08; thesis: KITTI odometry, trained from scratch on 00–08."
       + missing_text(missing[pose_missing_from:]))
 
 cos_rows = []

@@ -321,12 +321,20 @@ class Ch5VariantConfig(Section):
 
 
 class Ch5PoseConfig(Section):
-    """tab:pose: the forecaster and a non-forecasting pose network trained from scratch on the
-    odometry sequences ``train_sequences`` (00-08), scored on ``test_sequences`` (09, 10)."""
+    """tab:pose: the forecaster and a non-forecasting pose network trained on the odometry
+    sequences ``train_sequences`` (00-08), scored on ``test_sequences`` (09, 10).
+
+    ``warm_start``: false = both from scratch (the thesis: real KITTI raw, which the depth models
+    are trained on, holds the odometry test sequences); true = the forecaster starts as the depth
+    forecasters do (``ch5.model``'s weight files) and the non-forecasting network from the trained
+    Monodepth2-style model those name (``ch5.model.decoder_weights``, loaded whole) — sound only
+    where the depth models' training drives are not the odometry test sequences (the synthetic
+    world renders them apart)."""
 
     train_sequences: Annotated[list[NonNegativeInt], Field(min_length=1)]
     test_sequences: Annotated[list[NonNegativeInt], Field(min_length=1)]
     horizon: PositiveInt                 # the forecast step n; ATE snippets are 5 poses n frames apart
+    warm_start: bool
     train: TrainConfig
 
     @model_validator(mode="after")
@@ -899,7 +907,7 @@ def _ch5(name: str) -> dict:
         return dict(context=4, model=net, loss=_OBJECTIVE, train=train(8, 1e-4, steps, 5000, 100, 8, "auto", False),
                     precision="fp32", threads=8, lr_decay_at=15 / 20, augment=True, automask_warmup=0,
                     variants=_ch5_variants(),
-                    pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=5,
+                    pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=5, warm_start=False,
                               train=train(8, 1e-4, 20 * 20_400 // 8, 5000, 100, 8, "auto", False)))
     smoke = name == "smoke"
     # cpu / smoke: from scratch, the thesis's transposed-convolution decoder left every forecaster at
@@ -910,15 +918,19 @@ def _ch5(name: str) -> dict:
                decoder_weights=TRUNK_MODEL_WEIGHTS, pose_decoder_weights=TRUNK_MODEL_WEIGHTS,
                embed_channels=16 if smoke else 64, d_model=32 if smoke else 256, heads=4, layers=1 if smoke else 3,
                ffn=64 if smoke else 512, pose_width=64 if smoke else 256, min_depth=0.1, max_depth=100.0)
+    # cpu: every network starts trained (depth, and the pose as the constant-velocity extrapolation),
+    # so this is a fine-tuning: at lr 2e-4 ours' 0.5 s AbsRel went from 0.304 untrained to 0.447 in
+    # 30 steps, at 1e-4 to 0.303, at 5e-5 to 0.297 (60 steps 0.293; no auto-mask in these three); with
+    # the auto-mask after a third of the steps 0.295
     if smoke:
-        depth_train, pose_train, warmup = train(2, 2e-4, 2, 2, 1), train(2, 2e-4, 2, 2, 1), 1
+        depth_train, pose_train, warmup = train(2, 5e-5, 2, 2, 1), train(2, 5e-5, 2, 2, 1), 1
     else:
-        depth_train, pose_train, warmup = train(4, 2e-4, 100, 50, 10), train(4, 2e-4, 100, 50, 10), 30
+        depth_train, pose_train, warmup = train(4, 5e-5, 30, 30, 5), train(4, 5e-5, 30, 30, 5), 10
     # smoke: the odometry sequences have 16 frames, too few for 5 poses 5 frames apart after a context of 4
     return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, variants=_ch5_variants(),
                 pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=2 if smoke else 5,
-                          train=pose_train))
+                          warm_start=True, train=pose_train))
 
 
 def _ch6_variants() -> dict:

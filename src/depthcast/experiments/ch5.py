@@ -9,7 +9,8 @@ Thin composition of the depth kit:
   :func:`~depthcast.training.fit` with the family's loss (:mod:`depthcast.depthkit.forecast`), and
   evaluated by ``python -m depthcast evaluate`` against the GT of ``t+n``;
 - **ego-motion forecasting** (tab:pose): the forecaster and a non-forecasting Monodepth2-style
-  pose network, both trained from scratch on odometry sequences 00-08 (no leakage), scored by the
+  pose network, both trained on odometry sequences 00-08 (no leakage; from scratch, or with
+  ``ch5.pose.warm_start`` from the weights the depth forecasters start from), scored by the
   ATE on 09 / 10 (:mod:`depthcast.evaluation.odometry`).
 
 This module builds, calls ``fit`` and writes; it holds no loss and no metric.
@@ -37,6 +38,7 @@ from depthcast.depthkit.monodepth import MonocularDepthPose
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions
+from depthcast.models.encoders import read_state_dict
 from depthcast.models.registry import DepthModel
 from depthcast.training import WEIGHTS_NAME, fit
 
@@ -164,14 +166,24 @@ def pose_variant(cfg: Ch5Config) -> Ch5VariantConfig:
                             scales=cfg.loss.scales, automask=cfg.loss.automask)
 
 
-def build_pose_model(params: Params, name: str) -> nn.Module:
-    """``ours``: the TAM forecaster; ``monodepth2``: the kit's Monodepth2-style depth + pose pair; both
-    from scratch (thesis: "trained from scratch on the sequences 00-08")."""
+def build_pose_model(params: Params, name: str, weights: bool = True) -> nn.Module:
+    """``ours``: the TAM forecaster; ``monodepth2``: the kit's Monodepth2-style depth + pose pair.
+    From scratch (thesis: "trained from scratch on the sequences 00-08"), or with
+    ``ch5.pose.warm_start`` from the weights the depth forecasters start from; ``weights=False``:
+    from scratch regardless (before loading trained weights)."""
+    warm = weights and params.ch5.pose.warm_start
     if name == "ours":
-        return build_model(params, pose_variant(params.ch5), weights=False)
+        return build_model(params, pose_variant(params.ch5), weights=warm)
     if name == "monodepth2":
         net = params.ch4.model.model_copy(update={"encoder_weights": None, "pose_weights": None})
-        return MonocularDepthPose(net, scales=params.ch5.loss.scales)
+        model = MonocularDepthPose(net, scales=params.ch5.loss.scales)
+        if warm:
+            path = params.ch5.model.decoder_weights
+            if path is None:
+                raise Ch5Error("ch5.pose.warm_start needs ch5.model.decoder_weights: the trained Monodepth2-style "
+                               "model whose weights start tab:pose's non-forecasting network")
+            model.load_state_dict(read_state_dict(path))
+        return model
     raise Ch5Error(f"unknown tab:pose model {name!r}; choose one of {', '.join(POSE_MODELS)}")
 
 
@@ -199,7 +211,7 @@ def train_pose(params: Params, name: str, run_dir: Path | None = None) -> dict[s
 def load_pose_model(params: Params, name: str, run_dir: Path | None = None) -> nn.Module:
     run_dir = Path(run_dir or RUNS / f"pose_{name}")
     _read_info(run_dir)
-    return _load_weights(build_pose_model(params, name), run_dir)
+    return _load_weights(build_pose_model(params, name, weights=False), run_dir)
 
 
 def pose_step_predictor(params: Params, name: str, frames: OdometryFrames, run_dir: Path | None = None):
