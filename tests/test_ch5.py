@@ -389,6 +389,37 @@ def test_the_forecast_pose_starts_as_the_pair_network_extrapolated_at_constant_v
     assert not torch.allclose(fresh[1], horizon * pair[1], atol=1e-3)   # the check can fail
 
 
+def test_tab_pose_models_start_from_the_baseline_only_with_warm_start(tmp_path):
+    """ch5.pose.warm_start: the non-forecasting network is the trained Monodepth2-style model it
+    names, tensor for tensor; without it (the thesis) both start from scratch; a trained run is
+    rebuilt from scratch before its own weights are loaded."""
+    from safetensors.torch import save_file
+
+    from depthcast.depthkit.monodepth import MonocularDepthPose
+    from depthcast.experiments.ch5 import Ch5Error, build_pose_model
+
+    p = preset("smoke")
+    torch.manual_seed(1)
+    baseline = MonocularDepthPose(p.ch4.model.model_copy(update={"encoder_weights": None, "pose_weights": None}),
+                                  scales=p.ch5.loss.scales)
+    weights = tmp_path / "model.safetensors"
+    save_file({k: v.contiguous() for k, v in baseline.state_dict().items()}, str(weights))
+    net = p.ch5.model.model_copy(update={"encoder_weights": None, "pose_weights": None, "decoder_weights": str(weights),
+                                         "pose_decoder_weights": None})
+
+    def with_pose(warm: bool, model=net):
+        ch5 = p.ch5.model_copy(update={"model": model, "pose": p.ch5.pose.model_copy(update={"warm_start": warm})})
+        return p.model_copy(update={"ch5": ch5})
+
+    warm = build_pose_model(with_pose(True), "monodepth2").state_dict()
+    assert all(torch.equal(warm[k], v) for k, v in baseline.state_dict().items())
+    for scratch in (build_pose_model(with_pose(False), "monodepth2"),
+                    build_pose_model(with_pose(True), "monodepth2", weights=False)):
+        assert not torch.equal(scratch.state_dict()["pose.decoder.6.weight"], warm["pose.decoder.6.weight"])
+    with pytest.raises(Ch5Error, match="warm_start needs ch5.model.decoder_weights"):
+        build_pose_model(with_pose(True, net.model_copy(update={"decoder_weights": None})), "monodepth2")
+
+
 def test_a_horizon_longer_than_the_drives_and_a_missing_context_frame_are_one_clear_error(tiny_street, tmp_path):
     import shutil
 
