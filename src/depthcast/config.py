@@ -917,11 +917,11 @@ def _ch5(name: str) -> dict:
                pose_weights=TRUNK_POSE_WEIGHTS, decoder_channels=[16, 32, 64, 128, 256], decoder="monodepth2",
                decoder_weights=TRUNK_MODEL_WEIGHTS, pose_decoder_weights=TRUNK_MODEL_WEIGHTS,
                embed_channels=16 if smoke else 64, d_model=32 if smoke else 256, heads=4, layers=1 if smoke else 3,
-               ffn=64 if smoke else 512, pose_width=64 if smoke else 256, min_depth=0.1, max_depth=100.0)
+               ffn=64 if smoke else 512, pose_width=256, min_depth=0.1, max_depth=100.0)   # the baseline's pose decoder width
     # cpu: every network starts trained (depth, and the pose as the constant-velocity extrapolation),
     # so this is a fine-tuning: at lr 2e-4 ours' 0.5 s AbsRel went from 0.304 untrained to 0.447 in
-    # 30 steps, at 1e-4 to 0.303, at 5e-5 to 0.297 (60 steps 0.293; no auto-mask in these three); with
-    # the auto-mask after a third of the steps 0.295
+    # 30 steps, at 1e-4 to 0.303, at 5e-5 to 0.297 (60 steps 0.293; these four with a 30-step auto-mask
+    # warm-up, so none in the 30-step runs); with the auto-mask after a third of the steps 0.295
     if smoke:
         depth_train, pose_train, warmup = train(2, 5e-5, 2, 2, 1), train(2, 5e-5, 2, 2, 1), 1
     else:
