@@ -26,10 +26,11 @@
 #
 # **How this differs from the thesis's set-up** (stated again beside each table): the world is
 # synthetic (KITTI-like drives rendered with exact depth, dynamic masks and ego poses), the input
-# is the `cpu` preset's resolution, the encoders are ResNet-18 started from the chapter-4
-# baseline's trained encoders (thesis: ResNet-34 from ImageNet), and the budgets are a few
-# hundred steps instead of 20 epochs. Measured and reported rows sit side by side for
-# orientation, not as a like-for-like comparison.
+# is the `cpu` preset's resolution, every network starts from the chapter-4 baseline (its
+# encoders, its depth decoder, and its pose decoder extrapolated at constant velocity; thesis:
+# ResNet-34 from ImageNet), and the budgets are a few tens of fine-tuning steps instead of 20
+# epochs (the set-up line below gives the measured numbers). Measured and reported rows sit side
+# by side for orientation, not as a like-for-like comparison.
 #
 # Everything is read from result files under `results_root` (default `results/`):
 # `ch5/metrics/*.json`, `ch5/per_image/*.csv`, `ch5/samples/*.npz` (the chapter's evaluation
@@ -204,7 +205,7 @@ def span(values) -> str:
 
 BUDGET_TEXT = (f"{span(STEPS_RUN)} training steps (runs/ch5/*/train_time.json)" if STEPS_RUN else
                f"{span(STEPS_PARAMS)} training steps (params ch5)" if STEPS_PARAMS else
-               "a few hundred training steps (not recorded on this machine)")
+               "training steps not recorded on this machine")
 SETUP = f"synthetic KITTI-like world, input {W_IN}×{H_IN}, {ENC_TEXT}, {BUDGET_TEXT}"
 THESIS_SETUP = "real KITTI (Eigen split), 640×192, ResNet-34 from ImageNet, 20 epochs of batch 8"
 display(Markdown(f"Measured set-up: {SETUP}. Thesis: {THESIS_SETUP}."))
