@@ -11,15 +11,11 @@ stages:
   prepare_kitti:
     cmd: python -m depthcast prepare kitti
     deps:
+      - src/depthcast/data/formats
       - src/depthcast/data/prepare.py
       - src/depthcast/data/synth
-      - src/depthcast/geometry/__init__.py
-      - src/depthcast/geometry/camera.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/kitti_raw.py
-      - src/depthcast/data/formats/synth_gt.py
-      - src/depthcast/data/formats/kitti_odometry.py
-      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
     params:
       - data.kitti_root
       - synth.seed
@@ -30,13 +26,11 @@ stages:
   prepare_kitti_odometry:
     cmd: python -m depthcast prepare kitti_odometry
     deps:
+      - src/depthcast/data/formats
       - src/depthcast/data/prepare.py
       - src/depthcast/data/synth
-      - src/depthcast/geometry/__init__.py
-      - src/depthcast/geometry/camera.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/kitti_odometry.py
-      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
     params:
       - data.kitti_odometry_root
       - synth.seed
@@ -47,12 +41,11 @@ stages:
   prepare_cityscapes:
     cmd: python -m depthcast prepare cityscapes
     deps:
+      - src/depthcast/data/formats
       - src/depthcast/data/prepare.py
       - src/depthcast/data/synth
-      - src/depthcast/geometry/__init__.py
-      - src/depthcast/geometry/camera.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
     params:
       - data.cityscapes_root
       - synth.seed
@@ -63,12 +56,11 @@ stages:
   prepare_nyu_v2:
     cmd: python -m depthcast prepare nyu_v2
     deps:
+      - src/depthcast/data/formats
       - src/depthcast/data/prepare.py
       - src/depthcast/data/synth
-      - src/depthcast/geometry/__init__.py
-      - src/depthcast/geometry/camera.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/nyu_v2.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
     params:
       - data.nyu_v2_root
       - synth.seed
@@ -79,12 +71,11 @@ stages:
   prepare_cifar10:
     cmd: python -m depthcast prepare cifar10
     deps:
+      - src/depthcast/data/formats
       - src/depthcast/data/prepare.py
       - src/depthcast/data/synth
-      - src/depthcast/geometry/__init__.py
-      - src/depthcast/geometry/camera.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
     params:
       - data.cifar10_root
       - synth.seed
@@ -95,13 +86,11 @@ stages:
   prepare_robotcar:
     cmd: python -m depthcast prepare robotcar
     deps:
+      - src/depthcast/data/formats
       - src/depthcast/data/prepare.py
       - src/depthcast/data/synth
-      - src/depthcast/geometry/__init__.py
-      - src/depthcast/geometry/camera.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/robotcar.py
-      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
     params:
       - data.robotcar_root
       - synth.seed
@@ -113,15 +102,18 @@ stages:
     cmd: python -m depthcast notebook data
     deps:
       - notebooks/data.py
+      - src/depthcast/data/formats
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/report
+      - data/reference/ch4/tab_staticVSdynamic.csv
+      - data/reference/ch5/tab_distance_filtred.csv
       - data/synth/kitti
       - data/synth/kitti_odometry
       - data/synth/cityscapes
       - data/synth/nyu_v2
       - data/synth/cifar10
       - data/synth/robotcar
-      - src/depthcast/data/formats
-      - src/depthcast/metrics/depth.py
-      - src/depthcast/report
     params:
       - data
       - eval
@@ -139,6 +131,7 @@ stages:
     cmd: python -m depthcast background
     deps:
       - src/depthcast/experiments/background.py
+      - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
     params:
       - eval
@@ -151,11 +144,12 @@ stages:
     cmd: python -m depthcast notebook background
     deps:
       - notebooks/background.py
-      - results/background/metrics/depth_metrics.json
-      - data/reference/background
       - src/depthcast/experiments/background.py
+      - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
+      - results/background/metrics/depth_metrics.json
+      - data/reference/background
     params:
       - eval
       - background
@@ -181,6 +175,12 @@ stages:
       - results/ch3/per_image/night_no_adapter_m_day.csv
       - results/ch3/per_image/night_two_phase_m_day.csv
       - results/ch3/per_image/night_end_to_end_m_day.csv
+      - results/ch3/per_image/night_no_adapter_generated.csv
+      - results/ch3/per_image/night_two_phase_generated.csv
+      - results/ch3/per_image/night_end_to_end_generated.csv
+      - results/ch3/per_image/night_no_adapter_generated_m_day.csv
+      - results/ch3/per_image/night_two_phase_generated_m_day.csv
+      - results/ch3/per_image/night_end_to_end_generated_m_day.csv
       # chapter 3 a contrario cGAN (C3.1-C3.6)
       - results/ch3/per_image/conditionality_baseline.csv
       - results/ch3/per_image/conditionality_acontrario.csv
@@ -243,13 +243,16 @@ stages:
   reference_train_mean:
     cmd: python -m depthcast reference train_mean
     deps:
-      - src/depthcast/evaluation/references.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
-      - src/depthcast/metrics/depth.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/evaluation/references.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
       - data/synth/kitti
     params:
       - data.kitti_root
@@ -273,18 +276,25 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model train_mean --family train_mean
       --run-dir runs/references
     deps:
-      - src/depthcast/evaluation/depth.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/metrics/depth.py
-      - src/depthcast/models/registry.py
       - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
-      - src/depthcast/data/formats/kitti_odometry.py
-      - data/synth/kitti
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/evaluation/references.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
       - runs/references/train_mean.json
     params:
       - data.kitti_root
@@ -306,18 +316,25 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model train_mean_scaled --family train_mean_scaled
       --run-dir runs/references
     deps:
-      - src/depthcast/evaluation/depth.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/metrics/depth.py
-      - src/depthcast/models/registry.py
       - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
-      - src/depthcast/data/formats/kitti_odometry.py
-      - data/synth/kitti
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/evaluation/references.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
       - runs/references/train_mean.json
     params:
       - data.kitti_root
@@ -339,11 +356,16 @@ stages:
   pretrain_encoder:
     cmd: python -m depthcast pretrain
     deps:
-      - src/depthcast/experiments/pretrain.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/cifar10.py
-      - src/depthcast/training
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/experiments/pretrain.py
+      - src/depthcast/io.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/cifar10
     params:
       - seed
@@ -357,23 +379,30 @@ stages:
   train_ch4_monodepth2:
     cmd: python -m depthcast train ch4 monodepth2
     deps:
-      - src/depthcast/experiments/ch4.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/depthkit/common.py
       - src/depthcast/depthkit/monodepth.py
       - src/depthcast/depthkit/validation.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/kitti_raw.py
-      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/experiments/ch4.py
       - src/depthcast/geometry
+      - src/depthcast/io.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
       - src/depthcast/metrics/depth.py
-      - src/depthcast/training
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/kitti
     params:
       - seed
@@ -398,25 +427,33 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model monodepth2 --family monodepth2
       --run-dir runs/ch4/monodepth2
     deps:
-      - src/depthcast/evaluation/depth.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/metrics/depth.py
-      - src/depthcast/models/registry.py
       - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
-      - src/depthcast/data/formats/kitti_odometry.py
-      - data/synth/kitti
-      - src/depthcast/experiments/ch4.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/depthkit/common.py
       - src/depthcast/depthkit/monodepth.py
       - src/depthcast/depthkit/validation.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/experiments/ch4.py
       - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
       - runs/ch4/monodepth2
     params:
       - data.kitti_root
@@ -440,21 +477,27 @@ stages:
   train_ch4_segmenter:
     cmd: python -m depthcast ch4-segmenter
     deps:
-      - src/depthcast/experiments/ch4_segmenter.py
-      - src/depthcast/models/instance_segmenter.py
-      - src/depthcast/models/instance_depth.py
-      - src/depthcast/models/instance_pose.py
-      - src/depthcast/models/fpn.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
-      - src/depthcast/geometry
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
       - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
-      - src/depthcast/training
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/kitti
     params:
       - seed
@@ -474,32 +517,40 @@ stages:
     do:
       cmd: python -m depthcast train ch4_instance ${item}
       deps:
-        - src/depthcast/experiments/ch4_instance.py
-        - src/depthcast/experiments/ch4_masks.py
-        - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/instances.py
-        - src/depthcast/depthkit/instance.py
-        - src/depthcast/depthkit/manydepth.py
-        - src/depthcast/depthkit/validation.py
-        - src/depthcast/models/instance_depth.py
-        - src/depthcast/models/instance_pose.py
-        - src/depthcast/models/instance_segmenter.py
-        - src/depthcast/models/fpn.py
-        - src/depthcast/models/insta_dm.py
-        - src/depthcast/models/manydepth.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
         - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
         - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/instances.py
+        - src/depthcast/depthkit/manydepth.py
+        - src/depthcast/depthkit/validation.py
+        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/experiments/ch4_masks.py
+        - src/depthcast/experiments/ch4_segmenter.py
         - src/depthcast/geometry
+        - src/depthcast/io.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
-        - src/depthcast/training
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
+        - src/depthcast/models/instance_depth.py
+        - src/depthcast/models/instance_pose.py
+        - src/depthcast/models/instance_segmenter.py
+        - src/depthcast/models/manydepth.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
         - data/synth/kitti
         # the baseline's trained encoders: every study model's starting point (cpu / smoke presets)
         - runs/ch4/monodepth2/depth_encoder.safetensors
@@ -535,33 +586,43 @@ stages:
         python -m depthcast evaluate --chapter ch4 --model ${key} --family ch4_instance
         --run-dir runs/ch4/${item}
       deps:
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
-        - src/depthcast/models/registry.py
         - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
         - src/depthcast/data/formats/synth_gt.py
-        - src/depthcast/data/formats/kitti_odometry.py
-        - data/synth/kitti
-        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
         - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/instances.py
         - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/instances.py
         - src/depthcast/depthkit/manydepth.py
         - src/depthcast/depthkit/validation.py
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/experiments/ch4_masks.py
+        - src/depthcast/experiments/ch4_segmenter.py
+        - src/depthcast/geometry
+        - src/depthcast/io.py
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
         - src/depthcast/models/instance_depth.py
         - src/depthcast/models/instance_pose.py
         - src/depthcast/models/instance_segmenter.py
-        - src/depthcast/models/fpn.py
-        - src/depthcast/models/insta_dm.py
         - src/depthcast/models/manydepth.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
         - src/depthcast/models/pose.py
-        - src/depthcast/geometry
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
+        - data/synth/kitti
         - runs/ch4/${item}
       params:
         - data.kitti_root
@@ -584,27 +645,44 @@ stages:
     do:
       cmd: python -m depthcast ch4-object-poses ${item}
       deps:
-        - src/depthcast/evaluation/object_poses.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/claims/bootstrap.py
-        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/claims
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
         - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/instances.py
         - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/instances.py
         - src/depthcast/depthkit/manydepth.py
         - src/depthcast/depthkit/validation.py
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/evaluation/object_poses.py
+        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/experiments/ch4_masks.py
+        - src/depthcast/experiments/ch4_segmenter.py
+        - src/depthcast/geometry
+        - src/depthcast/io.py
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
         - src/depthcast/models/instance_depth.py
         - src/depthcast/models/instance_pose.py
         - src/depthcast/models/instance_segmenter.py
-        - src/depthcast/models/fpn.py
-        - src/depthcast/models/insta_dm.py
         - src/depthcast/models/manydepth.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
         - src/depthcast/models/pose.py
-        - src/depthcast/geometry
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
         - data/synth/kitti
         - runs/ch4/${item}
       params:
@@ -624,6 +702,42 @@ stages:
     cmd: python -m depthcast notebook ch4
     deps:
       - notebooks/ch4.py
+      - src/depthcast/claims
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/instance.py
+      - src/depthcast/depthkit/instances.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/experiments/ch4_instance.py
+      - src/depthcast/experiments/ch4_masks.py
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/models/insta_dm.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/report
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/reference/ch4
       - results/ch4/metrics/monodepth2.json
       - results/ch4/metrics/train_mean.json
@@ -661,11 +775,6 @@ stages:
       - results/bench/ch4_convergence.json   # the depth-kit study (benchmarks/, committed)
       - results/bench/ch4_train_step.json
       - runs/ch4/monodepth2
-      - src/depthcast/report
-      - src/depthcast/experiments/ch4_instance.py
-      - src/depthcast/models/instance_depth.py
-      - src/depthcast/claims/bootstrap.py
-      - src/depthcast/metrics/depth.py
     params:
       - data.height
       - data.width
@@ -691,24 +800,30 @@ stages:
     do:
       cmd: python -m depthcast train ch5 ${key}
       deps:
-        - src/depthcast/experiments/ch5.py
-        - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/forecast.py
-        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/data/formats/kitti_raw.py
         - src/depthcast/data/kitti_frames.py
         - src/depthcast/data/odometry_frames.py
         - src/depthcast/data/sequences.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/forecast.py
+        - src/depthcast/depthkit/monodepth.py
+        - src/depthcast/experiments/ch5.py
         - src/depthcast/geometry
+        - src/depthcast/io.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
-        - src/depthcast/models/encoders.py
         - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
+        - src/depthcast/models/encoders.py
         - src/depthcast/models/forecaster.py
-        - src/depthcast/training
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
         - data/synth/kitti
         # the trained baseline: every forecaster's encoders and decoder start from it (cpu / smoke)
         - runs/ch4/monodepth2/depth_encoder.safetensors
@@ -739,26 +854,35 @@ stages:
         python -m depthcast evaluate --chapter ch5 --model ${key} --family ch5_forecaster
         --run-dir runs/ch5/${key}
       deps:
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
-        - src/depthcast/models/registry.py
         - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
         - src/depthcast/data/formats/synth_gt.py
-        - src/depthcast/data/formats/kitti_odometry.py
-        - data/synth/kitti
-        - src/depthcast/experiments/ch5.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/odometry_frames.py
+        - src/depthcast/data/sequences.py
         - src/depthcast/depthkit/common.py
         - src/depthcast/depthkit/forecast.py
         - src/depthcast/depthkit/monodepth.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
-        - src/depthcast/models/forecaster.py
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/experiments/ch5.py
         - src/depthcast/geometry
+        - src/depthcast/io.py
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
+        - data/synth/kitti
         - runs/ch5/${key}
       params:
         - data.kitti_root
@@ -783,7 +907,16 @@ stages:
   reference_copy_last_scan:
     cmd: python -m depthcast reference copy_last_scan
     deps:
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/evaluation/references.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/registry.py
     params:
       - data.kitti_root
       - eval.gt
@@ -797,30 +930,54 @@ stages:
   evaluate_ch5_references:
     cmd: python -m depthcast ch5-references
     deps:
-      - src/depthcast/experiments/ch5_references.py
-      - src/depthcast/evaluation/depth.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/metrics/depth.py
-      - src/depthcast/models/registry.py
       - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
-      - src/depthcast/data/formats/kitti_odometry.py
-      - data/synth/kitti
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/odometry_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/forecast.py
+      - src/depthcast/depthkit/instance.py
+      - src/depthcast/depthkit/instances.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/monodepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
       - src/depthcast/evaluation/references.py
+      - src/depthcast/experiments/ch4.py
+      - src/depthcast/experiments/ch4_instance.py
+      - src/depthcast/experiments/ch4_masks.py
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/experiments/ch5.py
+      - src/depthcast/experiments/ch5_references.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/forecaster.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/models/insta_dm.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
       - runs/references/copy_last_scan.json
       - runs/references/train_mean.json
       # depth_t: the chapter-4 baseline
-      - src/depthcast/experiments/ch4.py
-      - src/depthcast/depthkit/common.py
-      - src/depthcast/depthkit/monodepth.py
-      - src/depthcast/depthkit/validation.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
-      - src/depthcast/geometry
       - runs/ch4/monodepth2
     params:
       - data.kitti_root
@@ -875,24 +1032,32 @@ stages:
     do:
       cmd: python -m depthcast ch5-pose train ${item}
       deps:
-        - src/depthcast/experiments/ch5.py
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/odometry_frames.py
+        - src/depthcast/data/sequences.py
         - src/depthcast/depthkit/common.py
         - src/depthcast/depthkit/forecast.py
         - src/depthcast/depthkit/monodepth.py
-        - src/depthcast/data/odometry_frames.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/data/formats/common.py
-        - src/depthcast/data/formats/kitti_raw.py
-        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/evaluation/odometry.py
+        - src/depthcast/experiments/ch5.py
         - src/depthcast/geometry
+        - src/depthcast/io.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
-        - src/depthcast/models/encoders.py
+        - src/depthcast/metrics/pose.py
         - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
+        - src/depthcast/models/encoders.py
         - src/depthcast/models/forecaster.py
-        - src/depthcast/training
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
         - data/synth/kitti_odometry
         # ch5.pose.warm_start: both start from the chapter-4 baseline (cpu / smoke)
         - runs/ch4/monodepth2/depth_encoder.safetensors
@@ -920,20 +1085,32 @@ stages:
   evaluate_ch5_pose:
     cmd: python -m depthcast ch5-pose evaluate ours monodepth2 mean_odometry
     deps:
-      - src/depthcast/evaluation/odometry.py
-      - src/depthcast/metrics/pose.py
-      - src/depthcast/experiments/ch5.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/odometry_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/depthkit/common.py
       - src/depthcast/depthkit/forecast.py
       - src/depthcast/depthkit/monodepth.py
-      - src/depthcast/data/odometry_frames.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/evaluation/odometry.py
+      - src/depthcast/experiments/ch5.py
       - src/depthcast/geometry
-      - src/depthcast/models/encoders.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/pose.py
       - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
+      - src/depthcast/models/encoders.py
       - src/depthcast/models/forecaster.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/kitti_odometry
       - runs/ch5/pose_ours
       - runs/ch5/pose_monodepth2
@@ -967,23 +1144,35 @@ stages:
   diagnose_ch5:
     cmd: python -m depthcast ch5-diagnose ours_500ms forecast_monodepth2_500ms
     deps:
-      - src/depthcast/experiments/ch5_diagnosis.py
-      - src/depthcast/experiments/ch5.py
-      - src/depthcast/evaluation/depth.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/metrics/depth.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
       - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/odometry_frames.py
+      - src/depthcast/data/sequences.py
       - src/depthcast/depthkit/common.py
       - src/depthcast/depthkit/forecast.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
-      - src/depthcast/models/forecaster.py
+      - src/depthcast/depthkit/monodepth.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/experiments/ch5.py
+      - src/depthcast/experiments/ch5_diagnosis.py
       - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/forecaster.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/kitti
       - runs/ch5/ours_500ms
       - runs/ch5/forecast_monodepth2_500ms
@@ -1031,7 +1220,17 @@ stages:
     cmd: python -m depthcast notebook ch5
     deps:
       - notebooks/ch5.py
+      - src/depthcast/claims
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/report
       - data/reference/ch5
+      - data/reference/ch4/tab_staticVSdynamic.csv
       - results/ch5/metrics/ours_500ms.json
       - results/ch5/metrics/ours_1s.json
       - results/ch5/metrics/forecast_monodepth2_500ms.json
@@ -1076,9 +1275,6 @@ stages:
       - results/ch4/metrics/monodepth2.json   # the non-forecasting rows of tab:distance_filtred
       - runs/ch5                              # training times and curves
       - data/synth/kitti                      # the context frames of fig:icpr_qualitative
-      - src/depthcast/report
-      - src/depthcast/claims/bootstrap.py
-      - src/depthcast/metrics/depth.py
     params:
       - data.kitti_root
       - data.height
@@ -1103,22 +1299,27 @@ stages:
   train_ch6_single_frame:
     cmd: python -m depthcast train ch6 single_frame
     deps:
-      - src/depthcast/experiments/ch6.py
-      - src/depthcast/depthkit/common.py
-      - src/depthcast/depthkit/stdepth.py
-      - src/depthcast/data/kitti_frames.py
-      - src/depthcast/data/sequences.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/stdepth.py
+      - src/depthcast/experiments/ch6.py
       - src/depthcast/geometry
+      - src/depthcast/io.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
-      - src/depthcast/models/encoders.py
       - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
+      - src/depthcast/models/encoders.py
       - src/depthcast/models/forecaster.py
+      - src/depthcast/models/pose.py
       - src/depthcast/models/stdepthformer.py
-      - src/depthcast/training
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/kitti
       # the trained baseline's pose encoder: the triplet pose network starts from it (cpu / smoke)
       - runs/ch4/monodepth2/pose_encoder.safetensors
@@ -1144,22 +1345,27 @@ stages:
     do:
       cmd: python -m depthcast train ch6 ${key}
       deps:
-        - src/depthcast/experiments/ch6.py
-        - src/depthcast/depthkit/common.py
-        - src/depthcast/depthkit/stdepth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/stdepth.py
+        - src/depthcast/experiments/ch6.py
         - src/depthcast/geometry
+        - src/depthcast/io.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
-        - src/depthcast/models/encoders.py
         - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
+        - src/depthcast/models/encoders.py
         - src/depthcast/models/forecaster.py
+        - src/depthcast/models/pose.py
         - src/depthcast/models/stdepthformer.py
-        - src/depthcast/training
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
         - data/synth/kitti
         # the trained baseline's pose encoder: the triplet pose network starts from it (cpu / smoke)
         - runs/ch4/monodepth2/pose_encoder.safetensors
@@ -1190,25 +1396,35 @@ stages:
     do:
       cmd: python -m depthcast ch6-evaluate ${key}
       deps:
-        - src/depthcast/evaluation/depth.py
-        - src/depthcast/data/kitti_frames.py
-        - src/depthcast/data/sequences.py
-        - src/depthcast/evaluation/kitti_gt.py
-        - src/depthcast/metrics/depth.py
         - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
         - src/depthcast/data/formats/synth_gt.py
-        - data/synth/kitti
-        - src/depthcast/experiments/ch6.py
-        - src/depthcast/experiments/ch6_evaluation.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
         - src/depthcast/depthkit/common.py
         - src/depthcast/depthkit/stdepth.py
-        - src/depthcast/models/encoders.py
-        - src/depthcast/models/depth_decoder.py
-        - src/depthcast/models/pose.py
-        - src/depthcast/models/forecaster.py
-        - src/depthcast/models/stdepthformer.py
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/experiments/ch6.py
+        - src/depthcast/experiments/ch6_evaluation.py
         - src/depthcast/geometry
+        - src/depthcast/io.py
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/forecaster.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/models/stdepthformer.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
+        - data/synth/kitti
         - runs/ch6/${key}
       params:
         - seed
@@ -1235,33 +1451,44 @@ stages:
   generalise_ch6:
     cmd: python -m depthcast ch6-generalise
     deps:
-      - src/depthcast/experiments/ch6_generalisation.py
-      - src/depthcast/evaluation/generalisation.py
-      - src/depthcast/evaluation/depth.py
-      - src/depthcast/evaluation/kitti_gt.py
-      - src/depthcast/metrics/depth.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/data/formats/synth_gt.py
       - src/depthcast/data/kitti_frames.py
       - src/depthcast/data/sequences.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/kitti_raw.py
-      - src/depthcast/data/formats/cityscapes.py
-      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/stdepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/generalisation.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/experiments/ch6.py
+      - src/depthcast/experiments/ch6_evaluation.py
+      - src/depthcast/experiments/ch6_generalisation.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/forecaster.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/models/stdepthformer.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
       - data/synth/kitti
       - data/synth/cityscapes
       - data/synth/robotcar
-      - src/depthcast/experiments/ch6.py
-      - src/depthcast/experiments/ch6_evaluation.py
-      - src/depthcast/depthkit/common.py
-      - src/depthcast/depthkit/stdepth.py
-      - src/depthcast/depthkit/manydepth.py
-      - src/depthcast/depthkit/validation.py
-      - src/depthcast/models/encoders.py
-      - src/depthcast/models/depth_decoder.py
-      - src/depthcast/models/pose.py
-      - src/depthcast/models/forecaster.py
-      - src/depthcast/models/stdepthformer.py
-      - src/depthcast/models/manydepth.py
-      - src/depthcast/geometry
       - runs/ch6/inference_only/model.safetensors
       - runs/ch6/inference_only/model.json
       - runs/ch6/single_frame/model.safetensors
@@ -1289,6 +1516,9 @@ stages:
     cmd: python -m depthcast notebook ch6
     deps:
       - notebooks/ch6.py
+      - src/depthcast/claims
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/report
       - data/reference/ch6
       - results/ch6/metrics
       - results/ch6/per_image
@@ -1303,9 +1533,6 @@ stages:
       - results/ch4/per_image/manydepth.csv
       - results/ch4/per_image/ours.csv
       - runs/ch6                                          # training times
-      - src/depthcast/report
-      - src/depthcast/claims/bootstrap.py
-      - src/depthcast/metrics/depth.py
     params:
       - data.height
       - data.width
@@ -1329,10 +1556,17 @@ stages:
   ch3_adapter_segmenter:
     cmd: python -m depthcast ch3-adapter segmenter
     deps:
-      - src/depthcast/experiments/ch3_adapter.py
-      - src/depthcast/models/segmentation.py
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/segmentation.py
       - src/depthcast/training
       - data/synth/robotcar
     params:
@@ -1347,11 +1581,17 @@ stages:
   ch3_adapter_cyclegan:
     cmd: python -m depthcast ch3-adapter cyclegan
     deps:
-      - src/depthcast/experiments/ch3_adapter.py
-      - src/depthcast/models/gan.py
-      - src/depthcast/losses/gan.py
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/segmentation.py
       - src/depthcast/training
       - data/synth/robotcar
     params:
@@ -1367,12 +1607,17 @@ stages:
   ch3_adapter_two_phase:
     cmd: python -m depthcast ch3-adapter two_phase
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/robotcar.py
       - src/depthcast/training
       - data/synth/robotcar
       - runs/ch3_adapter/segmenter
@@ -1392,13 +1637,17 @@ stages:
   ch3_adapter_end_to_end:
     cmd: python -m depthcast ch3-adapter end_to_end
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
-      - src/depthcast/losses/gan.py
-      - src/depthcast/data/formats/common.py
-      - src/depthcast/data/formats/robotcar.py
       - src/depthcast/training
       - data/synth/robotcar
       - runs/ch3_adapter/segmenter
@@ -1415,28 +1664,64 @@ stages:
     outs:
       - runs/ch3_adapter/end_to_end
 
-  # Scores on the rendered night test traversal (paired frame by frame with the day test drive):
-  # per system (no_adapter, two_phase, end_to_end) and label source (renderer's labels;
-  # _m_day = the thesis's protocol, labels of M on the paired day frame).
-  ch3_adapter_evaluate:
-    cmd: python -m depthcast ch3-adapter evaluate
+  # Phase one again from another seed: the test generator, whose translations of the day test
+  # frames are the thesis protocol's night test set (no adapter was trained on them).
+  ch3_adapter_test_generator:
+    cmd: python -m depthcast ch3-adapter test_generator
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/training
+      - data/synth/robotcar
+    params:
+      - data.robotcar_root
+      - ch3_adapter.test_generator_seed
+      - ch3_adapter.height
+      - ch3_adapter.width
+      - ch3_adapter.crop
+      - ch3_adapter.cyclegan
+    outs:
+      - runs/ch3_adapter/test_generator
+
+  # Scores per system (no_adapter, two_phase, end_to_end), night test set (the rendered night
+  # traversal, paired frame by frame with the day test drive; _generated = the thesis's protocol,
+  # the day test frames translated by the test generator) and label source (the renderer's labels;
+  # _m_day = the thesis's ground truth, labels of M on the paired day frame).
+  ch3_adapter_evaluate:
+    cmd: python -m depthcast ch3-adapter evaluate
+    deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/segmentation.py
+      - src/depthcast/training
       - data/synth/robotcar
       - runs/ch3_adapter/segmenter
       - runs/ch3_adapter/cyclegan
       - runs/ch3_adapter/two_phase
       - runs/ch3_adapter/end_to_end
+      - runs/ch3_adapter/test_generator
     params:
       - data.robotcar_root
       - ch3_adapter.height
       - ch3_adapter.width
+      - ch3_adapter.test_generator_seed
       - ch3_adapter.segmenter
       - ch3_adapter.cyclegan
       - ch3_adapter.adapter
@@ -1456,6 +1741,18 @@ stages:
           cache: false
       - results/ch3/per_image/night_end_to_end_m_day.csv:
           cache: false
+      - results/ch3/per_image/night_no_adapter_generated.csv:
+          cache: false
+      - results/ch3/per_image/night_two_phase_generated.csv:
+          cache: false
+      - results/ch3/per_image/night_end_to_end_generated.csv:
+          cache: false
+      - results/ch3/per_image/night_no_adapter_generated_m_day.csv:
+          cache: false
+      - results/ch3/per_image/night_two_phase_generated_m_day.csv:
+          cache: false
+      - results/ch3/per_image/night_end_to_end_generated_m_day.csv:
+          cache: false
       - results/ch3/samples/adapter.npz:
           cache: false
 
@@ -1463,7 +1760,14 @@ stages:
     cmd: python -m depthcast notebook ch3_adapter
     deps:
       - notebooks/ch3_adapter.py
+      - src/depthcast/claims
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/report
       - data/reference/ch3/tab_results_adaptation.csv
+      - results/bench/ch3_adapter_upsampling.json
       - results/ch3/metrics/adapter.json
       - results/ch3/per_image/night_no_adapter.csv
       - results/ch3/per_image/night_two_phase.csv
@@ -1471,13 +1775,17 @@ stages:
       - results/ch3/per_image/night_no_adapter_m_day.csv
       - results/ch3/per_image/night_two_phase_m_day.csv
       - results/ch3/per_image/night_end_to_end_m_day.csv
+      - results/ch3/per_image/night_no_adapter_generated.csv
+      - results/ch3/per_image/night_two_phase_generated.csv
+      - results/ch3/per_image/night_end_to_end_generated.csv
+      - results/ch3/per_image/night_no_adapter_generated_m_day.csv
+      - results/ch3/per_image/night_two_phase_generated_m_day.csv
+      - results/ch3/per_image/night_end_to_end_generated_m_day.csv
       - results/ch3/samples/adapter.npz
       - runs/ch3_adapter/segmenter/dvclive
       - runs/ch3_adapter/cyclegan/dvclive
       - runs/ch3_adapter/two_phase/dvclive
       - runs/ch3_adapter/end_to_end/dvclive
-      - src/depthcast/claims
-      - src/depthcast/report
     params:
       - ch3_adapter
     outs:
@@ -1497,14 +1805,24 @@ stages:
   ch3_depth:
     cmd: python -m depthcast ch3 depth
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/nyu_v2.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
       - src/depthcast/experiments/ch3/depth.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
-      - src/depthcast/metrics/gan.py
-      - src/depthcast/data/formats/nyu_v2.py
+      - src/depthcast/models/segmentation.py
       - src/depthcast/training
       - data/synth/nyu_v2
     params:
@@ -1531,10 +1849,23 @@ stages:
   ch3_segmenter:
     cmd: python -m depthcast ch3 segmenter
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
       - src/depthcast/experiments/ch3/segmenter.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
-      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/training
       - data/synth/cityscapes
     params:
@@ -1549,17 +1880,24 @@ stages:
   ch3_label2image:
     cmd: python -m depthcast ch3 label2image
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
-      - src/depthcast/experiments/ch3/segmenter.py
       - src/depthcast/experiments/ch3/label2image.py
+      - src/depthcast/experiments/ch3/segmenter.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
-      - src/depthcast/metrics/gan.py
-      - src/depthcast/metrics/segmentation.py
-      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/training
       - data/synth/cityscapes
       - runs/ch3/segmenter
@@ -1592,18 +1930,25 @@ stages:
   ch3_high_resolution:
     cmd: python -m depthcast ch3 high_resolution
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
-      - src/depthcast/experiments/ch3/segmenter.py
       - src/depthcast/experiments/ch3/high_resolution.py
+      - src/depthcast/experiments/ch3/segmenter.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
-      - src/depthcast/models/spade.py
       - src/depthcast/models/segmentation.py
-      - src/depthcast/metrics/gan.py
-      - src/depthcast/metrics/segmentation.py
-      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/models/spade.py
       - src/depthcast/training
       - data/synth/cityscapes
       - runs/ch3/segmenter
@@ -1626,14 +1971,22 @@ stages:
   ch3_image2label:
     cmd: python -m depthcast ch3 image2label
     deps:
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
       - src/depthcast/experiments/ch3/image2label.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
-      - src/depthcast/metrics/segmentation.py
-      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/models/segmentation.py
       - src/depthcast/training
       - data/synth/cityscapes
     params:
@@ -1658,10 +2011,25 @@ stages:
   ch3_classifier:
     cmd: python -m depthcast ch3 classifier
     deps:
+      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
       - src/depthcast/experiments/ch3/single_label.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/gan.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
       - src/depthcast/models/biggan.py
-      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
+      - src/depthcast/models/segmentation.py
       - src/depthcast/training
       - data/synth/cifar10
     params:
@@ -1674,13 +2042,25 @@ stages:
   ch3_single_label:
     cmd: python -m depthcast ch3 single_label
     deps:
+      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/robotcar.py
+      - src/depthcast/experiments/ch3/__init__.py
       - src/depthcast/experiments/ch3/common.py
       - src/depthcast/experiments/ch3/single_label.py
+      - src/depthcast/experiments/ch3_adapter.py
+      - src/depthcast/io.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
-      - src/depthcast/models/biggan.py
       - src/depthcast/metrics/gan.py
-      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/metrics/image.py
+      - src/depthcast/metrics/segmentation.py
+      - src/depthcast/models/adapter.py
+      - src/depthcast/models/biggan.py
+      - src/depthcast/models/gan.py
+      - src/depthcast/models/pix2pix.py
+      - src/depthcast/models/segmentation.py
       - src/depthcast/training
       - data/synth/cifar10
       - runs/ch3/classifier
@@ -1706,6 +2086,15 @@ stages:
     cmd: python -m depthcast notebook ch3
     deps:
       - notebooks/ch3.py
+      - src/depthcast/claims
+      - src/depthcast/data/formats/cifar10.py
+      - src/depthcast/data/formats/cityscapes.py
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/io.py
+      - src/depthcast/losses/acontrario.py
+      - src/depthcast/losses/gan.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/report
       - data/reference/ch3/tab_Depth_stat.csv
       - data/reference/ch3/tab_high_resolution.csv
       - data/reference/ch3/tab_biggan_table.csv
@@ -1735,8 +2124,6 @@ stages:
       - results/ch3/samples/image2label.npz
       - results/ch3/samples/single_label.npz
       - runs/ch3/label2image
-      - src/depthcast/claims
-      - src/depthcast/report
     params:
       - ch3
     outs:

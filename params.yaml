@@ -77,6 +77,7 @@ ch3_adapter:
   height: 96
   width: 128
   crop: 64
+  test_generator_seed: 1
   segmenter:
     encoder: resnet18
     encoder_width: 16
@@ -122,6 +123,7 @@ ch3_adapter:
     width: 8
     levels: 3
     n_blocks: 2
+    upsample: resize_conv
     target: probabilities
     train:
       batch_size: 4

@@ -228,8 +228,9 @@ ax.set(xlabel="step", ylabel=f"NDB/K (K = {meta['ndb_bins']})", title="Mode coll
 ax.legend(fontsize=7)
 save_figure(fig, CHAPTER, "fig:collapse", root=OUT)
 plt.show()
-ndb_rows = pd.DataFrame([{"Model": lab, "NDB/K (end of training; K = 100; 64×64 patches)":
-                          f"{dep['models'][k]['mean']['ndb_k']:.3f} ± {dep['models'][k]['std']['ndb_k']:.3f}"}
+ndb_rows = pd.DataFrame([{"Model": lab, "NDB/K (end of training)":
+                          f"{dep['models'][k]['mean']['ndb_k']:.3f} ± {dep['models'][k]['std']['ndb_k']:.3f}",
+                          "setting": f"K = {meta['ndb_bins']}; {meta['ndb_patch']}×{meta['ndb_patch']} patches"}
                          for k, lab in mods.items()])
 show(with_sources(ndb_rows, load_reference("ch3", "fig:collapse")), "tab:ch3_ndb",
      f"NDB/K at the end of training (measured: K = {meta['ndb_bins']}, {meta['ndb_patch']}×{meta['ndb_patch']} patches, "

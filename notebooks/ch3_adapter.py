@@ -18,12 +18,21 @@
 # L = L_adpt + L_CycleGAN. At inference, day images go to M directly and night images through A.
 #
 # Every number here was measured by the pipeline (`dvc repro`): stages `ch3_adapter_segmenter`,
-# `ch3_adapter_cyclegan`, `ch3_adapter_two_phase`, `ch3_adapter_end_to_end` train, and
-# `ch3_adapter_evaluate` scores the rendered night test traversal of the RobotCar stand-in
-# (`results/ch3/metrics/adapter.json`, per-image files in `results/ch3/per_image/`). This
-# notebook only reads and renders. The night test traversal is the day test drive rendered at
-# night, frame for frame, so two label sources exist: the **renderer's exact labels**, and the
-# **thesis's protocol**, labels predicted by M on the paired day image.
+# `ch3_adapter_cyclegan`, `ch3_adapter_two_phase`, `ch3_adapter_end_to_end` and
+# `ch3_adapter_test_generator` train, and `ch3_adapter_evaluate` scores two night test sets of the
+# RobotCar stand-in (`results/ch3/metrics/adapter.json`, per-image files in
+# `results/ch3/per_image/`). This notebook only reads and renders.
+#
+# * **Generated night (the thesis's protocol):** the day test frames translated to night by a
+#   CycleGAN, as the thesis (after Porav et al. 2019) builds its night test sequences. The
+#   generator is a *test generator*, trained like phase one's from another seed, so that no
+#   adapter is scored on its own training images.
+# * **Rendered night:** the day test drive rendered at night, frame for frame — a real domain
+#   shift, which only a rendered world pairs with the day frames.
+#
+# Each is scored against two label sources: the **renderer's labels** (of the night frame; of
+# the day frame for a generated night, exact as far as G keeps the scene) and the thesis's ground
+# truth, **M on the paired day image**.
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
@@ -58,7 +67,10 @@ CHAPTER = "ch3_adapter"
 OUT = Path(out_root)
 SYSTEMS = {"no_adapter": "DeepLabV3+ without adaptation", "two_phase": "DeepLabV3+ with adapter",
            "end_to_end": "Adapter with end-to-end training"}
-PROTOCOLS = {"exact": "renderer's exact night labels", "m_day": "M on the paired day images (thesis protocol)"}
+PROTOCOLS = {"exact": "renderer's labels", "m_day": "M on the paired day images"}
+TEST_SETS = {"generated_night": "day test frames translated by the test generator (thesis protocol)",
+             "night": "rendered night test traversal"}
+FILE_INFIX = {"night": "", "generated_night": "_generated"}
 meta = res["_meta"]
 display(Markdown(
     f"Test traversals: day `{meta['day_test']}`, night `{meta['night_test']}`, {meta['frames']} paired frames at "
@@ -86,16 +98,16 @@ display(Markdown(paths["md"].read_text()))
 
 # %% [markdown]
 # ## `tab:results_adaptation`
-# mIoU on the night test traversal: M without adaptation, with the two-phase adapter
-# (Porav et al. 2019, reproduced by the thesis) and with the end-to-end adapter. Measured rows
-# under both label sources; the thesis row (real RobotCar, labels from M on day images) as
-# reported.
+# mIoU at night: M without adaptation, with the two-phase adapter (Porav et al. 2019, reproduced
+# by the thesis) and with the end-to-end adapter. Measured rows for both night test sets under
+# both label sources — the first row is the thesis's protocol — and the thesis row (real
+# RobotCar) as reported.
 
 # %%
 measured = pd.DataFrame([
-    {"Evaluated on": "mIoU on the RobotCar stand-in (rendered night)", "Labels": PROTOCOLS[proto],
-     **{SYSTEMS[s]: res["night"][s][proto]["miou"] for s in SYSTEMS}}
-    for proto in ("m_day", "exact")
+    {"Evaluated on": "mIoU on the RobotCar stand-in", "Night test images": TEST_SETS[test_set],
+     "Labels": PROTOCOLS[proto], **{SYSTEMS[s]: res[test_set][s][proto]["miou"] for s in SYSTEMS}}
+    for test_set in TEST_SETS for proto in ("m_day", "exact")
 ])
 table = with_sources(measured, load_reference("ch3", "tab:results_adaptation"))
 paths = write_table(table, CHAPTER, "tab:results_adaptation",
@@ -106,9 +118,9 @@ display(Markdown(paths["md"].read_text()))
 # All four scores of each system, and the IoU of every class present (renderer's labels):
 
 # %%
-full = pd.DataFrame([{"system": SYSTEMS[s], "labels": PROTOCOLS[p], **score_row(res["night"][s][p])}
-                     for p in PROTOCOLS for s in SYSTEMS])
-paths = write_table(full, CHAPTER, "tab:ch3_adapter_scores", caption="Night test traversal: all scores", root=OUT)
+full = pd.DataFrame([{"night test images": TEST_SETS[t], "system": SYSTEMS[s], "labels": PROTOCOLS[p],
+                      **score_row(res[t][s][p])} for t in TEST_SETS for p in PROTOCOLS for s in SYSTEMS])
+paths = write_table(full, CHAPTER, "tab:ch3_adapter_scores", caption="Both night test sets: all scores", root=OUT)
 display(Markdown(paths["md"].read_text()))
 per_class = pd.DataFrame({"M on day": res["day"]["exact"]["per_class_iou"],
                           **{SYSTEMS[s]: res["night"][s]["exact"]["per_class_iou"] for s in SYSTEMS}})
@@ -122,8 +134,8 @@ display(Markdown(paths["md"].read_text()))
 # ## Claim C3.7 (claims ledger)
 # *The adapter improves night segmentation; end-to-end training improves it further.* The
 # ledger's test (`depthcast.claims.ledger`): paired bootstrap over the test frames of the
-# per-image mIoU, no adapter → two-phase and two-phase → end-to-end, under both label sources;
-# reproduced only if every part is. The interval covers the variation over test frames of one
+# per-image mIoU, no adapter → two-phase and two-phase → end-to-end, on both night test sets
+# under both label sources; reproduced only if every part is. The interval covers the variation over test frames of one
 # trained pipeline (one seed), not the variation between training runs, which for the small
 # cpu-preset networks can be of the size of the end-to-end vs two-phase difference. The
 # distribution of the per-frame differences:
@@ -133,22 +145,64 @@ c37 = REGISTRY["C3.7"]
 verdict = c37.evaluate(Path(results_root))
 display(Markdown(f"**C3.7 — {verdict.verdict}.** {c37.statement}\n\nEvidence: {verdict.detail}"))
 
-per_image = {(s, p): pd.read_csv(Path(results_root) / "ch3" / "per_image" /
-                                 f"night_{s}{'' if p == 'exact' else '_' + p}.csv").set_index("item")
-             for s in SYSTEMS for p in PROTOCOLS}
-fig, axes = plt.subplots(1, 2, figsize=(9, 2.6), sharey=True, constrained_layout=True)
-for ax, p in zip(axes, PROTOCOLS):
-    diffs = {"two-phase − none": per_image[("two_phase", p)]["miou"] - per_image[("no_adapter", p)]["miou"],
-             "end-to-end − two-phase": per_image[("end_to_end", p)]["miou"] - per_image[("two_phase", p)]["miou"]}
-    for k, (name, d) in enumerate(diffs.items()):
-        jitter = np.linspace(-0.15, 0.15, len(d))
-        ax.scatter(d.to_numpy(), k + jitter, s=6, alpha=0.7)
-        ax.plot([d.mean()] * 2, [k - 0.3, k + 0.3], color="k", lw=1.5)
-    ax.axvline(0, color="tab:gray", lw=0.8)
-    ax.set_yticks(range(len(diffs)), list(diffs))
-    ax.set(xlabel="per-frame mIoU difference", title=f"labels: {PROTOCOLS[p]}")
+per_image = {(t, s, p): pd.read_csv(Path(results_root) / "ch3" / "per_image" /
+                                    f"night_{s}{FILE_INFIX[t]}{'' if p == 'exact' else '_' + p}.csv").set_index("item")
+             for t in TEST_SETS for s in SYSTEMS for p in PROTOCOLS}
+fig, axes = plt.subplots(2, 2, figsize=(9, 4.6), sharey=True, sharex=True, constrained_layout=True)
+for row, t in zip(axes, TEST_SETS):
+    for ax, p in zip(row, PROTOCOLS):
+        d_tp = per_image[(t, "two_phase", p)]["miou"] - per_image[(t, "no_adapter", p)]["miou"]
+        d_e2e = per_image[(t, "end_to_end", p)]["miou"] - per_image[(t, "two_phase", p)]["miou"]
+        diffs = {"two-phase − none": d_tp, "end-to-end − two-phase": d_e2e}
+        for k, (name, d) in enumerate(diffs.items()):
+            jitter = np.linspace(-0.15, 0.15, len(d))
+            ax.scatter(d.to_numpy(), k + jitter, s=6, alpha=0.7)
+            ax.plot([d.mean()] * 2, [k - 0.3, k + 0.3], color="k", lw=1.5)
+        ax.axvline(0, color="tab:gray", lw=0.8)
+        ax.set_yticks(range(len(diffs)), list(diffs))
+        ax.set_title(f"{'generated' if t == 'generated_night' else 'rendered'} night; labels: {PROTOCOLS[p]}",
+                     fontsize=8)
+    row[0].figure.supxlabel("per-frame mIoU difference", fontsize=9)
 save_figure(fig, CHAPTER, "fig:ch3_adapter_paired_differences", root=OUT)
 plt.show()
+
+# %% [markdown]
+# ## `fig:DomainAdaptation`
+# M, trained on day images only, on a day test frame and on the same scene at night — rendered,
+# and generated by the test generator — without and with the end-to-end adapter (the thesis's
+# proposed system; night → A → M).
+
+# %%
+def panel(ax, image, title="", **kw):
+    ax.imshow(image, interpolation="nearest", **kw)
+    ax.set_xticks([]), ax.set_yticks([])
+    if title:
+        ax.set_title(title, fontsize=8)
+
+
+rows = len(samples["index"])
+present = sorted(set(np.unique(samples["labels"])) - {255})
+legend = [Patch(color=train_ids_to_color(np.array([[c]]))[0, 0] / 255, label=TRAIN_CLASS_NAMES[c]) for c in present]
+shown = [r for r in range(rows) if not samples["worst_translated"][r]][:2]
+cols = [("day", "day image"), ("pred_day", "M on day"),
+        ("fake_night_test", "generated night"), ("pred_generated_no_adapter", "M, no adapter"),
+        ("pred_generated_end_to_end", "M with adapter"),
+        ("night", "rendered night"), ("pred_no_adapter", "M, no adapter"), ("pred_end_to_end", "M with adapter")]
+fig, axes = plt.subplots(len(shown), len(cols), figsize=(15, 1.7 * len(shown)), constrained_layout=True, squeeze=False)
+for i, r in enumerate(shown):
+    for c, (key, title) in enumerate(cols):
+        img = samples[key][r]
+        panel(axes[i, c], train_ids_to_color(img) if img.ndim == 2 else img, title if i == 0 else "")
+    axes[i, 0].set_ylabel(f"frame {samples['index'][r]}", fontsize=8)
+fig.legend(handles=legend, loc="lower center", ncol=min(len(legend), 8), bbox_to_anchor=(0.5, -0.16), fontsize=8)
+save_figure(fig, CHAPTER, "fig:DomainAdaptation", root=OUT)
+plt.show()
+miou = {t: {s: res[t][s]["exact"]["miou"] for s in ("no_adapter", "end_to_end")} for t in TEST_SETS}
+display(Markdown(
+    f"mIoU (renderer's labels): M on day {res['day']['exact']['miou']:.3f}; generated night "
+    f"{miou['generated_night']['no_adapter']:.3f} without, {miou['generated_night']['end_to_end']:.3f} with the "
+    f"end-to-end adapter; rendered night {miou['night']['no_adapter']:.3f} without, "
+    f"{miou['night']['end_to_end']:.3f} with."))
 
 # %% [markdown]
 # ## `fig:Day-to-night`
@@ -166,14 +220,6 @@ def smooth(err: np.ndarray, k: int = 5) -> np.ndarray:
     return win.mean(axis=(-1, -2))
 
 
-def panel(ax, image, title="", **kw):
-    ax.imshow(image, interpolation="nearest", **kw)
-    ax.set_xticks([]), ax.set_yticks([])
-    if title:
-        ax.set_title(title)
-
-
-rows = len(samples["index"])
 fig, axes = plt.subplots(rows, 5, figsize=(10, 1.6 * rows), constrained_layout=True)
 for r in range(rows):
     err = np.abs(samples["fake_night_two_phase"][r].astype(float) - samples["night"][r].astype(float)).mean(-1) / 255
@@ -195,13 +241,14 @@ plt.show()
 
 # %%
 tr = res["translation"]
+GENERATORS = {"two_phase": "G two-phase", "end_to_end": "G end-to-end", "test": "test generator"}
 L1, BRIGHT, MIOU = "L1 to the real night render", "mean brightness", "mIoU of M (renderer's labels)"
 fidelity = pd.DataFrame([
     {"images": "day test frames (no translation)", L1: tr["identity_day_vs_night"], BRIGHT: tr["day_mean_brightness"],
      MIOU: res["day"]["exact"]["miou"]},
-    *[{"images": f"G {name.replace('_', '-')} (day test frames)", L1: tr[name]["l1_to_real_night"],
+    *[{"images": f"{GENERATORS[name]} (day test frames)", L1: tr[name]["l1_to_real_night"],
        BRIGHT: tr[name]["mean_brightness"], MIOU: tr[name]["m_on_fake_night_exact"]}
-      for name in ("two_phase", "end_to_end")],
+      for name in ("two_phase", "end_to_end", "test")],
     {"images": "real night render", L1: 0.0, BRIGHT: tr["real_night_mean_brightness"],
      MIOU: res["night"]["no_adapter"]["exact"]["miou"]},
 ])
@@ -216,8 +263,6 @@ display(Markdown(paths["md"].read_text()))
 # labels (M on the paired day frame). The second column is what the two-phase adapter hands M.
 
 # %%
-present = sorted(set(np.unique(samples["labels"])) - {255})
-legend = [Patch(color=train_ids_to_color(np.array([[c]]))[0, 0] / 255, label=TRAIN_CLASS_NAMES[c]) for c in present]
 cols = [("night", "night input"), ("adapted_two_phase", "A two-phase (night)"), ("labels", "renderer's labels"),
         ("pred_day", "M on paired day"), ("pred_no_adapter", "M, no adapter"), ("pred_two_phase", "two-phase adapter"),
         ("pred_end_to_end", "end-to-end adapter")]
@@ -232,6 +277,53 @@ for r in range(rows):
 fig.legend(handles=legend, loc="lower center", ncol=min(len(legend), 8), bbox_to_anchor=(0.5, -0.04), fontsize=8)
 save_figure(fig, CHAPTER, "fig:qualitative_performance", root=OUT)
 plt.show()
+
+# %% [markdown]
+# ## Checkerboard artefacts in the adapted images
+# The adapter's output is what M sees at night. L_adpt asks only M's *prediction* to match, so
+# nothing in the objective keeps the image itself clean, and the adapter's ×2 upsampling decides
+# whether it paints a grid: a 2×2 transposed convolution of stride 2 gives each pixel of a 2×2
+# block its own kernel tap (`models.adapter`). The measure is the share of the adapted images'
+# energy at the finest (2×2 Haar) scale over that share in their inputs (`metrics.image`): 1 =
+# the input's balance of fine detail, however much the adapter brightens.
+
+# %%
+upsample = meta["adapter_upsample"]
+by_stage_name = {"generated": "generated_night", "rendered": "night"}   # the stage's test-set names
+detail = pd.DataFrame([{"night test images": TEST_SETS[by_stage_name[t]], **{SYSTEMS[s]: v for s, v in ratios.items()}}
+                       for t, ratios in res["adapted_detail_share"].items()])
+paths = write_table(detail, CHAPTER, "tab:ch3_adapter_detail_share",
+                    caption=f"Finest-detail share of the adapted images over their inputs' (upsampling: "
+                            f"{upsample})", root=OUT)
+display(Markdown(paths["md"].read_text()))
+zoom = (slice(16, 48), slice(32, 80))          # a 32×48 window of the first sample, shown pixel for pixel
+fig, axes = plt.subplots(1, 3, figsize=(9, 2.2), constrained_layout=True)
+for ax, (key, title) in zip(axes, [("night", "night input"), ("adapted_two_phase", "A two-phase"),
+                                   ("adapted_end_to_end", "A end-to-end")]):
+    panel(ax, samples[key][0][zoom], title)
+save_figure(fig, CHAPTER, "fig:ch3_adapter_zoom", root=OUT)
+plt.show()
+
+# %% [markdown]
+# Which upsampling removes the grid, and what it does to mIoU: each of the three trained both ways
+# as the pipeline trains them, from the pipeline's M and phase-one CycleGAN
+# (`benchmarks/ch3_adapter_upsampling.py`, `results/bench/ch3_adapter_upsampling.json`;
+# renderer's labels):
+
+# %%
+bench_path = Path("results/bench/ch3_adapter_upsampling.json")
+if bench_path.is_file():
+    bench = json.loads(bench_path.read_text())["results"]
+    rows_b = [{"upsampling": kind + (" (pipeline)" if kind == upsample else ""),
+               "system": SYSTEMS[s], "mIoU rendered night": r["night"]["rendered"][s]["miou"],
+               "mIoU generated night": r["night"]["generated"][s]["miou"],
+               "detail share ratio (rendered)": r["night"]["rendered"][s]["detail_share_ratio"]}
+              for kind, r in bench["upsample"].items() for s in ("two_phase", "end_to_end")]
+    paths = write_table(pd.DataFrame(rows_b), CHAPTER, "tab:ch3_adapter_upsampling",
+                        caption="Adapter upsampling: checkerboard and night mIoU (one training each)", root=OUT)
+    display(Markdown(paths["md"].read_text()))
+else:
+    display(Markdown(f"`{bench_path}` not measured yet: `python -m depthcast bench ch3_adapter_upsampling`."))
 
 # %% [markdown]
 # ## Training curves

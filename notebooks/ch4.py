@@ -205,6 +205,7 @@ SUBSETS = {"all": "all points mean", "dynamic": "only dynamic", "static": "only 
            "per_category_mean": "per category mean"}
 SVD = ("manydepth", "insta_dm", "ours", "monodepth2")
 svd_reference = load_reference(CHAPTER, "tab:staticVSdynamic")
+THESIS_STATIC_PCT = float(svd_reference["static_share_pct"].iloc[0])   # stated beside the table
 svd_rows = []
 for subset, evaluation in SUBSETS.items():
     for m in SVD:
@@ -218,14 +219,15 @@ svd = pd.DataFrame(svd_rows)
 shares = sorted({round(metrics[m]["static_share"], 4) for m in SVD})
 table(svd.rename(columns=LABELS), "tab:staticVSdynamic",
       f"All / dynamic / static points and their per-category mean. Static share of the valid test points "
-      f"(measured): {', '.join(f'{s:.2%}' for s in shares)}; thesis, real KITTI: 86.43 %. Measured dynamic points: "
+      f"(measured): {', '.join(f'{s:.2%}' for s in shares)}; thesis, real KITTI: {THESIS_STATIC_PCT:.2f} %. "
+      f"Measured dynamic points: "
       f"the renderer's moving objects; instance masks in training: {MASKS}.")
 
 # %% [markdown]
 # The thesis's headline numbers are differences between rows: ours against ManyDepth on dynamic
-# points (Δ SqRel = −0.698 m), static points (+0.011) and the per-category mean (−0.344), and
-# against Insta-DM. The same differences, measured and reported (negative: ours has the lower
-# error):
+# points, static points and the per-category mean, and against Insta-DM. The same differences,
+# measured and reported (the thesis column is computed from its rows; negative: ours has the
+# lower error):
 
 # %%
 THESIS_SVD = {"manydepth": "ManyDepth", "insta_dm": "Insta-DM", "ours": "Ours"}
@@ -566,7 +568,7 @@ for m in MODELS:
 subsets = pd.DataFrame(subset_rows).rename(columns=LABELS)
 share = metrics["monodepth2"]["static_share"]
 table(subsets, "tab:ch4_baseline_subsets",
-      f"Static share of the valid test points: {share:.2%} (thesis, real KITTI: 86.43 %).")
+      f"Static share of the valid test points: {share:.2%} (thesis, real KITTI: {THESIS_STATIC_PCT:.2f} %).")
 
 range_rows = []
 for m in MODELS:

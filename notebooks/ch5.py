@@ -346,18 +346,20 @@ for key_range, printed in RANGES.items():
 table(pd.DataFrame(dist_rows).rename(columns=LABELS), "tab:distance_filtred",
       f"By GT distance range; measured: {SETUP}; thesis: {THESIS_SETUP}. The Monodepth2-style row is the "
       f"chapter-4 baseline (D(t) vs GT(t), chapter-4 test frames); the forecasts are scored against the GT of t+n. "
-      f"Thesis shares (caption): 37.95 / 50.74 / 11.30 %."
+      f"Thesis shares (caption): {' / '.join(f'{v:.2f}' for v in dist_reference['range_share_pct'].unique())} %."
       + missing_text(missing[dist_missing_from:]))
 
 # %% [markdown]
-# The thesis's range claim: ours lowers AbsRel against ForecastMonodepth2 by 16.7 % at short and
-# 8.8 % at mid range (its text; the rows of its own table give other percentages, shown beside).
+# The thesis's range claim: ours lowers AbsRel against ForecastMonodepth2 at short and mid range
+# by the percentages its caption states (the rows of its own table give other percentages, shown
+# beside).
 # Measured: the relative change mean(ours)/mean(ForecastMonodepth2) − 1 over the test images with
 # points in the range, with a 95 % bootstrap interval (images resampled in pairs), and the paired
 # per-image AbsRel difference.
 
 # %%
-THESIS_TEXT = {"0-10m": -16.7, "10-30m": -8.8}
+# the caption's stated gains (data/reference/ch5/tab_distance_filtred_caption_gains.csv)
+THESIS_TEXT = load_reference(CHAPTER, "tab:distance_filtred_caption_gains").set_index("range")["abs_rel_change_pct"].to_dict()
 ref_by = dist_reference.set_index(["range", "method"])
 rel_rows = []
 for key_range, printed in RANGES.items():
@@ -420,7 +422,8 @@ svd = pd.DataFrame(svd_rows, columns=["evaluation", "method", *COLS, "static sha
 shares = sorted({round(float(s), 4) for s in svd["static share"].dropna()})
 table(svd.rename(columns=LABELS), "tab:ch5_staticVSdynamic",
       f"0.5 s forecasts on all / static / dynamic points of frame t+n. Measured: {SETUP}. Static share of the "
-      f"valid points: {', '.join(f'{s:.2%}' for s in shares) or '–'} (thesis, KITTI, chapter 4: 86.43 %). "
+      f"valid points: {', '.join(f'{s:.2%}' for s in shares) or '–'} (thesis, KITTI, chapter 4: "
+      f"{float(load_reference('ch4', 'tab:staticVSdynamic')['static_share_pct'].iloc[0]):.2f} %). "
       f"Not in the thesis's chapter 5." + missing_text(missing[svd_missing_from:]))
 lines = [f"- dynamic points: " + compare("ours_500ms", f"{m}_500ms", "dynamic") for m in SVD[1:]]
 display(Markdown("\n".join(lines)))

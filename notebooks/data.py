@@ -38,7 +38,7 @@ from depthcast.config import SYNTH_ROOT, load_params
 from depthcast.data.formats import cifar10, cityscapes, kitti_odometry, kitti_raw, nyu_v2, robotcar, synth_gt
 from depthcast.metrics.depth import crop_mask
 from depthcast.report.figures import apply_style, save_figure
-from depthcast.report.tables import MEASURED, SOURCE, THESIS, write_table
+from depthcast.report.tables import MEASURED, SOURCE, THESIS, load_reference, write_table
 
 params = load_params(params_path)
 apply_style()
@@ -301,8 +301,9 @@ show(fig, "fig:data_kitti_sample")
 # %% [markdown]
 # ## `tab:data_dynamic_share`
 # Of the valid LiDAR points of the Eigen test split: the share on moving objects (dynamic) and
-# elsewhere (static), and the share in each distance range. The thesis reports 86.43 % static
-# points and 37.95 / 50.74 / 11.30 % in [0, 10) / [10, 30) / [30, 80] m on real KITTI.
+# elsewhere (static), and the share in each distance range, beside the shares the thesis reports
+# on real KITTI (the static share in chapter 4's text, the ranges in chapter 5's
+# tab:distance_filtred caption; `data/reference/`).
 
 # %%
 n_points = len(kitti_points)
@@ -317,8 +318,10 @@ else:
     measured["static %"] = measured["dynamic %"] = "n/a (no dynamic masks)"
 for key, (lo, hi) in ranges.items():
     measured[key + " %"] = 100 * float(((kitti_points >= lo) & (kitti_points < hi)).mean())
-thesis = {"split": "KITTI Eigen test", "static %": 86.43, "[0, 10) m %": 37.95, "[10, 30) m %": 50.74,
-          "[30, 80] m %": 11.30}
+range_shares = load_reference("ch5", "tab:distance_filtred").drop_duplicates("range")["range_share_pct"].tolist()
+thesis = {"split": "KITTI Eigen test",
+          "static %": float(load_reference("ch4", "tab:staticVSdynamic")["static_share_pct"].iloc[0]),
+          **{f"{key} %": float(v) for key, v in zip(ranges, range_shares, strict=True)}}
 share = pd.DataFrame([{SOURCE: MEASURED, **measured}, {SOURCE: THESIS, **{k: thesis.get(k, "") for k in measured}}],
                      dtype=object)
 paths = write_table(share, CHAPTER, "tab:data_dynamic_share", root=OUT, float_format="{:.2f}",

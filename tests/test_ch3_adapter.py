@@ -15,7 +15,8 @@ from depthcast.data.formats.robotcar import RobotCarWriter
 from depthcast.errors import UserError
 from depthcast.experiments import ch3_adapter as ch3
 from depthcast.losses.gan import GAN_LOSSES, cycle_consistency_loss, discriminator_loss, generator_loss, identity_loss
-from depthcast.models.adapter import Adapter, adapter_loss
+from depthcast.metrics.image import detail_share_ratio, finest_detail_energy, finest_detail_share
+from depthcast.models.adapter import UPSAMPLERS, Adapter, adapter_loss, upsampler
 from depthcast.models.gan import (CycleGAN, ImagePool, PatchDiscriminator, ResnetGenerator, from_gan, init_weights,
                                   to_gan)
 from depthcast.models.segmentation import DeepLabV3Plus, freeze
@@ -144,6 +145,50 @@ def test_adapter_preserves_shape_and_starts_as_identity():
         a(torch.rand(1, 3, 20, 48))
     kinds = {type(m).__name__ for m in a.modules()}
     assert {"ConvTranspose2d", "ReLU", "_ResBlock"} <= kinds
+
+
+@pytest.mark.parametrize("kind", UPSAMPLERS)
+def test_every_upsampling_keeps_the_adapter_an_identity_at_start(kind):
+    a = Adapter(width=4, levels=2, n_blocks=1, upsample=kind)
+    x = torch.rand(2, 3, 16, 24)
+    assert a(x).shape == x.shape and torch.equal(a(x), x)
+
+
+def test_transposed_convolutions_paint_a_period_2_grid_on_a_smooth_map_and_resize_conv_does_not():
+    # The cause of the adapter's checkerboard: upsample a smooth (constant) map once with random
+    # weights. A stride-2 transposed convolution gives the pixels of each 2x2 block their own
+    # kernel taps (k = 2), or their own pairs of taps (k = 4, even overlap), so the block is a
+    # fixed pattern; resizing then convolving gives a constant interior.
+    torch.manual_seed(0)
+    smooth = torch.ones(1, 8, 6, 6)
+    energy = {}
+    for kind in UPSAMPLERS:
+        out = upsampler(kind, 8, 3)(smooth).detach()[..., 2:-2, 2:-2]   # interior: no border effects
+        energy[kind] = float(finest_detail_energy(out)[0] / out.pow(2).mean())
+    assert energy["transposed_k2"] > 0.1 and energy["transposed_k4"] > 0.1
+    assert energy["resize_conv"] < 1e-10
+    with pytest.raises(ValueError, match="unknown adapter upsampling"):
+        upsampler("pixel_shuffle", 8, 3)
+
+
+def test_finest_detail_energy_known_values():
+    checker = (torch.arange(4)[:, None] + torch.arange(6)[None, :]) % 2 * 2.0 - 1   # +-1 checkerboard
+    ramp = torch.arange(6.0).expand(4, 6)                                         # slope 1 along x
+    images = torch.stack([checker, torch.full((4, 6), 0.7), ramp])[:, None].expand(3, 3, 4, 6)
+    assert torch.allclose(finest_detail_energy(images), torch.tensor([1.0, 0.0, 0.25]))
+    assert finest_detail_share(images[:1]) == pytest.approx(1.0)
+    assert finest_detail_share(images[2:]) == pytest.approx(0.25 / (35 / 12))   # ramp 0..5: variance 35/12
+    # a gain leaves the share alone; adding a checkerboard to the ramp raises it
+    assert detail_share_ratio(images[2:] * 3, images[2:]) == pytest.approx(1.0)
+    # ramp + half a checkerboard: detail 1/4 + 1/4 per pixel, energy 35/12 + 1/4 (the two are orthogonal)
+    assert detail_share_ratio(images[2:] + 0.5 * images[:1], images[2:]) == pytest.approx(
+        (0.5 / (35 / 12 + 0.25)) / (0.25 / (35 / 12)))
+    with pytest.raises(ValueError, match="even height and width"):
+        finest_detail_energy(torch.rand(1, 3, 5, 6))
+    with pytest.raises(ValueError, match="constant"):
+        finest_detail_share(images[1:2])
+    with pytest.raises(ValueError, match="ratio undefined"):
+        detail_share_ratio(images[:1], images[2:] * 0 + torch.arange(4.0)[:, None] // 2)
 
 
 def test_adapter_is_trainable_through_every_layer():
@@ -374,8 +419,12 @@ def test_every_stage_on_a_tiny_dataset(tmp_path, monkeypatch):
         for protocol in ch3.PROTOCOLS:
             s = res["night"][system][protocol]
             assert 0 <= s["miou"] <= 1 and s["pixels"] == 4 * 32 * 64
-            rows = list(csv.DictReader(open(ch3.per_image_path(system, protocol))))
-            assert len(rows) == 4 and {"item", "miou", "pixel_acc"} <= set(rows[0])
+            for test_set in ch3.TEST_SETS:
+                rows = list(csv.DictReader(open(ch3.per_image_path(system, protocol, test_set))))
+                assert len(rows) == 4 and {"item", "miou", "pixel_acc"} <= set(rows[0])
+            assert 0 <= res["generated_night"][system][protocol]["miou"] <= 1
+    assert set(res["adapted_detail_share"]["generated"]) == {"two_phase", "end_to_end"}
+    assert set(res["translation"]) >= {"two_phase", "end_to_end", "test"}   # the test generator is measured too
     assert json.loads(ch3.METRICS.read_text())["day"]["exact"]["pixels"] == 4 * 32 * 64
     samples = np.load(ch3.SAMPLES)
     assert samples["day"].shape[1:] == (32, 64, 3) and samples["pred_end_to_end"].dtype == np.uint8

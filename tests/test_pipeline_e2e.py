@@ -83,12 +83,14 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert set(metrics) == {"all", "static", "dynamic", "per_category_mean", "ranges", "static_share", "_meta"}
     assert metrics["static"] is not None and 0 < metrics["static_share"] < 1  # the synthetic drives have synth_gt
     assert sum(r["share"] for r in metrics["ranges"].values()) == pytest.approx(1.0)
-    # chapter 3 adapter: every system under both label sources, the table beside the thesis row, C3.7 measured
+    # chapter 3 adapter: every system on both night test sets under both label sources, the table
+    # (2 test sets x 2 label sources) beside the thesis row, C3.7 measured
     ch3 = json.loads((repo / "results/ch3/metrics/adapter.json").read_text())
-    assert set(ch3["night"]) == {"no_adapter", "two_phase", "end_to_end"}
-    assert all(set(v) == {"exact", "m_day"} for v in ch3["night"].values())
+    for test_set in ("night", "generated_night"):
+        assert set(ch3[test_set]) == {"no_adapter", "two_phase", "end_to_end"}
+        assert all(set(v) == {"exact", "m_day"} for v in ch3[test_set].values())
     table = (repo / "results/ch3_adapter/tables/tab_results_adaptation.md").read_text()
-    assert table.count("thesis (reported)") == 1 and table.count("measured here") == 2
+    assert table.count("thesis (reported)") == 1 and table.count("measured here") == 4
     assert '"image/png"' in (repo / "results/ch3_adapter/ch3_adapter.ipynb").read_text()
     assert json.loads((repo / "results/claims.json").read_text())["C3.7"]["verdict"] != "not measured yet"
     # chapter 3 a contrario cGAN: the conditionality test of both models, tables beside the thesis, C3.1-C3.6 measured

@@ -218,10 +218,12 @@ def _ch3_adapter(args) -> int:
     p = load_params(args.params)
     result = ch3_adapter.run(args.step, p)
     if args.step == "evaluate":
-        night = result["night"]
-        print(f"ch3 adapter: M day mIoU {result['day']['exact']['miou']:.4f}; night mIoU (exact / thesis protocol) "
-              + ", ".join(f"{s} {night[s]['exact']['miou']:.4f} / {night[s]['m_day']['miou']:.4f}"
-                          for s in ch3_adapter.SYSTEMS))
+        print(f"ch3 adapter: M day mIoU {result['day']['exact']['miou']:.4f}")
+        for key, name in (("night", "rendered night"), ("generated_night", "generated night (thesis protocol)")):
+            night = result[key]
+            print(f"  {name} mIoU (renderer's labels / M on the day frame): "
+                  + ", ".join(f"{s} {night[s]['exact']['miou']:.4f} / {night[s]['m_day']['miou']:.4f}"
+                              for s in ch3_adapter.SYSTEMS))
         print(f"wrote {ch3_adapter.METRICS}, {ch3_adapter.SAMPLES}, {ch3_adapter.RESULTS / 'per_image'}/night_*.csv")
     else:
         print(f"wrote {ch3_adapter.run_dir(args.step)} (final loss {result['final_loss']:.4g})")
@@ -239,6 +241,26 @@ def _ch3(args) -> int:
     else:
         print(f"ch3 {args.step}: wrote results/ch3 ({', '.join(sorted(result))})")
     return 0
+
+
+def _deps(args) -> int:
+    from depthcast import pipeline_deps
+
+    root = Path.cwd()
+    if args.write:
+        changed = pipeline_deps.write(root)
+        print(f"dvc.yaml: code deps rewritten for {len(changed)} stages" + (f": {', '.join(changed)}" if changed else ""))
+        return 0
+    tree, bad = pipeline_deps.Tree(root), 0
+    for name, (cmd, deps) in pipeline_deps.dvc_stages(root).items():
+        missing, unused = pipeline_deps.check(tree, cmd, deps)
+        for f in missing:
+            print(f"{name}: missing {f}")
+        for d in unused:
+            print(f"{name}: unused {d}")
+        bad += bool(missing or unused)
+    print(f"{bad} stages with code deps that differ from their import closure" + (" (fix: --write)" if bad else ""))
+    return 1 if bad else 0
 
 
 def _kernel(args) -> int:
@@ -313,11 +335,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", type=Path, default=Path("runs/references"))
     p = command("ch3-adapter", _ch3_adapter, "stage: chapter 3 day→night adapter (M, CycleGAN, two-phase and "
                 "end-to-end adapters, evaluation)")
-    p.add_argument("step", choices=("segmenter", "cyclegan", "two_phase", "end_to_end", "evaluate"))
+    p.add_argument("step", choices=("segmenter", "cyclegan", "two_phase", "end_to_end", "test_generator", "evaluate"))
     p = command("ch3", _ch3, "stage: chapter 3 a contrario cGAN (depth, segmenter, label2image, high_resolution, "
                 "image2label, classifier, single_label)")
     p.add_argument("step", choices=("depth", "segmenter", "label2image", "high_resolution", "image2label",
                                     "classifier", "single_label"))
+    p = command("deps", _deps, "check dvc.yaml's code deps against each stage's import closure", params=False)
+    p.add_argument("--write", action="store_true", help="rewrite the code deps of dvc.yaml to the closures")
     command("kernel", _kernel, "register this interpreter as the 'depthcast' Jupyter kernel", params=False)
     return parser
 

@@ -553,6 +553,7 @@ class Ch3AdapterNetConfig(Section):
     width: PositiveInt                 # channels of the first level (doubling per level)
     levels: PositiveInt                # max-pool steps
     n_blocks: NonNegativeInt           # ResNet blocks at the lowest resolution
+    upsample: Literal["transposed_k2", "transposed_k4", "resize_conv"]   # x2 upsampling (models.adapter)
     target: Literal["probabilities", "labels"]   # what M(I_day) is in |M(A(.)) - M(I_day)| (see adapter_loss)
     train: TrainConfig                 # phase two: G and M frozen; lr also the adapter's lr end to end
 
@@ -571,6 +572,7 @@ class Ch3AdapterConfig(Section):
     height: PositiveInt                # network input; the traversals are resized to it if needed
     width: PositiveInt
     crop: NonNegativeInt               # square random crops for GAN and adapter training; 0 = whole frames
+    test_generator_seed: Seed          # the held-out CycleGAN that generates the thesis-protocol night test set
     segmenter: Ch3SegmenterConfig
     cyclegan: Ch3CycleGanConfig
     adapter: Ch3AdapterNetConfig
@@ -1014,21 +1016,29 @@ def _ch3_adapter(name: str) -> dict:
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
                     log_every=log, num_workers=workers, device=device, deterministic=det)
 
+    # the adapter's x2 upsampling: resize then convolve. The thesis's transposed convolutions
+    # (transposed_k2, _k4) paint a checkerboard into what M sees (share of 2x2 detail 6.5-7x the
+    # input's vs 0.7x; benchmarks/ch3_adapter_upsampling.py, where the mIoU cost is measured)
+    UPSAMPLE = "resize_conv"
     if name == "smoke":
         seg = dict(encoder="resnet18", encoder_width=8, aspp_channels=16, aspp_rates=[1, 2], low_level_channels=8,
                    decoder_channels=16, train=train(2, 1e-3, 3, 3, 1))
         gan = dict(ngf=8, ndf=8, n_blocks=1, d_layers=2, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
                    pool_size=50, beta1=0.5, decay_from=0.5, train=train(2, 2e-4, 3, 3, 1))
-        ada = dict(width=8, levels=2, n_blocks=1, target="probabilities", train=train(2, 1e-3, 3, 3, 1))
-        return dict(seed=0, height=64, width=96, crop=32, segmenter=seg, cyclegan=gan, adapter=ada,
+        ada = dict(width=8, levels=2, n_blocks=1, upsample=UPSAMPLE, target="probabilities",
+                   train=train(2, 1e-3, 3, 3, 1))
+        return dict(seed=0, height=64, width=96, crop=32, test_generator_seed=1, segmenter=seg, cyclegan=gan,
+                    adapter=ada,
                     end_to_end=dict(lambda_adapter=1.0, train=train(2, 2e-4, 3, 3, 1)))
     if name == "cpu":
         seg = dict(encoder="resnet18", encoder_width=16, aspp_channels=64, aspp_rates=[1, 2, 3], low_level_channels=16,
                    decoder_channels=64, train=train(8, 1e-3, 300, 100, 10))
         gan = dict(ngf=16, ndf=16, n_blocks=3, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
                    pool_size=50, beta1=0.5, decay_from=0.5, train=train(4, 2e-4, 300, 100, 10))
-        ada = dict(width=8, levels=3, n_blocks=2, target="probabilities", train=train(4, 1e-3, 300, 100, 10))
-        return dict(seed=0, height=96, width=128, crop=64, segmenter=seg, cyclegan=gan, adapter=ada,
+        ada = dict(width=8, levels=3, n_blocks=2, upsample=UPSAMPLE, target="probabilities",
+                   train=train(4, 1e-3, 300, 100, 10))
+        return dict(seed=0, height=96, width=128, crop=64, test_generator_seed=1, segmenter=seg, cyclegan=gan,
+                    adapter=ada,
                     end_to_end=dict(lambda_adapter=1.0, train=train(4, 2e-4, 300, 100, 10)))
     # paper: DeepLabV3+ as published (ResNet-101, 256 channels, rates 6/12/18), CycleGAN as published
     # (ngf = ndf = 64, 9 blocks, 256² crops, batch 1, lr 2e-4 for 100 + 100 epochs of linear decay)
@@ -1036,9 +1046,9 @@ def _ch3_adapter(name: str) -> dict:
                decoder_channels=256, train=train(8, 1e-4, 50_000, 5000, 100, 8, "auto", False))
     gan = dict(ngf=64, ndf=64, n_blocks=9, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
                pool_size=50, beta1=0.5, decay_from=0.5, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
-    ada = dict(width=32, levels=4, n_blocks=3, target="probabilities",
+    ada = dict(width=32, levels=4, n_blocks=3, upsample=UPSAMPLE, target="probabilities",
                train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
-    return dict(seed=0, height=384, width=512, crop=256, segmenter=seg, cyclegan=gan, adapter=ada,
+    return dict(seed=0, height=384, width=512, crop=256, test_generator_seed=1, segmenter=seg, cyclegan=gan, adapter=ada,
                 end_to_end=dict(lambda_adapter=1.0, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False)))
 
 

@@ -153,17 +153,20 @@ def _c3_6(root: Path) -> ClaimResult:
 
 @claim("C3.7", "ch3", "The adapter improves night segmentation; end-to-end training improves it further.")
 def _c3_7(root: Path) -> ClaimResult:
-    # per-frame mIoU on the rendered night test traversal, under both label sources: the renderer's
-    # labels (night_<system>.csv) and the thesis's protocol, M on the paired day frame (*_m_day.csv)
+    # per-frame mIoU on two night test sets — the rendered night test traversal (night_<system>*)
+    # and the thesis's protocol, the day test frames translated by a held-out CycleGAN
+    # (night_<system>_generated*) — each under both label sources: the renderer's labels and the
+    # thesis's ground truth, M on the paired day frame (*_m_day.csv)
     parts = []
-    for suffix, labels in (("", "renderer's labels"), ("_m_day", "labels of M on the paired day frame")):
-        night = {s: per_image("ch3", f"night_{s}{suffix}") for s in ("no_adapter", "two_phase", "end_to_end")}
-        parts += [
-            paired_improvement(root, night["no_adapter"], night["two_phase"], ["miou"],
-                               extra=f"(two-phase adapter vs none; {labels})"),
-            paired_improvement(root, night["two_phase"], night["end_to_end"], ["miou"],
-                               extra=f"(end-to-end vs two-phase; {labels})"),
-        ]
+    for images, infix in (("rendered night", ""), ("generated night", "_generated")):
+        for suffix, labels in (("", "renderer's labels"), ("_m_day", "labels of M on the paired day frame")):
+            night = {s: per_image("ch3", f"night_{s}{infix}{suffix}") for s in ("no_adapter", "two_phase", "end_to_end")}
+            parts += [
+                paired_improvement(root, night["no_adapter"], night["two_phase"], ["miou"],
+                                   extra=f"(two-phase adapter vs none; {images}, {labels})"),
+                paired_improvement(root, night["two_phase"], night["end_to_end"], ["miou"],
+                                   extra=f"(end-to-end vs two-phase; {images}, {labels})"),
+            ]
     return all_of(parts)
 
 

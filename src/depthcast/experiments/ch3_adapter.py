@@ -8,11 +8,20 @@ Pipeline (fig:PipelineAdaption), one DVC stage per step, ``python -m depthcast c
    ``|M(A(G(I_day))) − M(I_day)|`` (Porav et al. 2019, as reproduced by the thesis);
 4. ``end_to_end`` — CycleGAN and a fresh adapter trained together on ``L_adpt + L_CycleGAN``,
    from scratch, for as many steps and samples as the two-phase adapter;
-5. ``evaluate``   — the rendered night test traversal, whose frames pair one-to-one with the day
-   test traversal (same drive, same timestamps): mIoU of M without adapter, with the two-phase
-   adapter and with the end-to-end adapter, against the renderer's exact night labels and with
-   the thesis's protocol (labels = M's prediction on the paired day image). Inference routes by
-   condition as the thesis describes: day images go to M directly, night images through A.
+5. ``test_generator`` — a second CycleGAN, trained as in step 2 from another seed, whose
+   G_day→night generates the night test images of the thesis's protocol; neither adapter was
+   trained on its output (with step 2's G the two-phase adapter would be tested on its own
+   training distribution, and the end-to-end one would not);
+6. ``evaluate``   — mIoU of M without adapter, with the two-phase adapter and with the end-to-end
+   adapter on two night test sets: the rendered night test traversal, whose frames pair
+   one-to-one with the day test traversal (same drive, same timestamps), and the thesis's
+   protocol, the day test frames translated by the test generator. Each is scored against two
+   label sources: the renderer's labels (of the night frame; of the day frame for a translated
+   one, as exact as G keeps the scene) and M's prediction on the paired day image (the thesis's
+   ground truth). Inference routes by condition as the thesis describes: day images go to M
+   directly, night images through A. Also measured: the share of the adapted images' energy at
+   the finest 2×2 scale over their inputs' (``metrics.image``), the check for checkerboard
+   artefacts.
 
 Data: the RobotCar layout (``depthcast.data.formats.robotcar``) with our ``semantic/`` labels;
 which traversal plays which role is read from ``traversals.csv`` at the root (written by the
@@ -40,6 +49,7 @@ from depthcast.data.formats.common import DatasetFormatError
 from depthcast.data.formats.robotcar import RobotCarTraversal, paired_frames
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.metrics.image import detail_share_ratio
 from depthcast.metrics.segmentation import IGNORE_INDEX, confusion_matrix, per_class_iou, scores
 from depthcast.models.adapter import Adapter, adapter_loss
 from depthcast.models.gan import CycleGAN, from_gan, to_gan
@@ -48,12 +58,13 @@ from depthcast.training import WEIGHTS_NAME, choose_device, fit, seed_everything
 from depthcast.training.adversarial import fit_alternating, linear_decay
 
 RUNS = Path("runs/ch3_adapter")
-STEPS = ("segmenter", "cyclegan", "two_phase", "end_to_end")
+STEPS = ("segmenter", "cyclegan", "two_phase", "end_to_end", "test_generator")
 RESULTS = Path("results/ch3")
 METRICS = RESULTS / "metrics" / "adapter.json"
 SAMPLES = RESULTS / "samples" / "adapter.npz"
 SYSTEMS = ("no_adapter", "two_phase", "end_to_end")
 PROTOCOLS = {"exact": "", "m_day": "_m_day"}   # label source -> per-image file suffix
+TEST_SETS = {"rendered": "", "generated": "_generated"}   # night test images -> per-image file infix
 # Inference routing (thesis: "if the source image belongs to the [reference] category, we simply
 # use the model M without any adaptations ... if [it] comes from a different condition, we apply
 # the corresponding adapter"): condition -> adapter used (None = M directly).
@@ -66,8 +77,8 @@ def run_dir(step: str) -> Path:
     return RUNS / step
 
 
-def per_image_path(system: str, protocol: str) -> Path:
-    return RESULTS / "per_image" / f"night_{system}{PROTOCOLS[protocol]}.csv"
+def per_image_path(system: str, protocol: str, test_set: str = "rendered") -> Path:
+    return RESULTS / "per_image" / f"night_{system}{TEST_SETS[test_set]}{PROTOCOLS[protocol]}.csv"
 
 
 # ------------------------------------------------------------------------------------------ data
@@ -235,7 +246,7 @@ def build_cyclegan(cfg: Ch3AdapterConfig) -> CycleGAN:
 
 def build_adapter(cfg: Ch3AdapterConfig) -> Adapter:
     a = cfg.adapter
-    return Adapter(width=a.width, levels=a.levels, n_blocks=a.n_blocks)
+    return Adapter(width=a.width, levels=a.levels, n_blocks=a.n_blocks, upsample=a.upsample)
 
 
 def load_weights(module: nn.Module, path: Path, prefix: str = "") -> nn.Module:
@@ -259,15 +270,16 @@ def frozen_segmenter(cfg: Ch3AdapterConfig) -> DeepLabV3Plus:
     return freeze(load_weights(build_segmenter(cfg), run_dir("segmenter") / WEIGHTS_NAME))
 
 
-def trained_generator(cfg: Ch3AdapterConfig, step: str) -> nn.Module:
-    """G_day→night of the ``cyclegan`` or ``end_to_end`` run, frozen."""
-    prefix = "G_ab." if step == "cyclegan" else "cyclegan.G_ab."
-    return freeze(load_weights(build_cyclegan(cfg).G_ab, run_dir(step) / WEIGHTS_NAME, prefix))
+def trained_generator(cfg: Ch3AdapterConfig, step: str, run: Path | None = None) -> nn.Module:
+    """G_day→night of the ``cyclegan``, ``test_generator`` or ``end_to_end`` run (or of ``run``), frozen."""
+    prefix = "cyclegan.G_ab." if step == "end_to_end" else "G_ab."
+    return freeze(load_weights(build_cyclegan(cfg).G_ab, (run or run_dir(step)) / WEIGHTS_NAME, prefix))
 
 
-def trained_adapter(cfg: Ch3AdapterConfig, step: str) -> Adapter:
+def trained_adapter(cfg: Ch3AdapterConfig, step: str, run: Path | None = None) -> Adapter:
+    """The adapter of the ``two_phase`` or ``end_to_end`` run (or of ``run``, trained that way), frozen."""
     prefix = "" if step == "two_phase" else "adapter."
-    return freeze(load_weights(build_adapter(cfg), run_dir(step) / WEIGHTS_NAME, prefix))
+    return freeze(load_weights(build_adapter(cfg), (run or run_dir(step)) / WEIGHTS_NAME, prefix))
 
 
 @torch.no_grad()
@@ -349,23 +361,31 @@ def cyclegan_step(cg: CycleGAN, day: torch.Tensor, night: torch.Tensor, update, 
     return {**logs, **d_logs}
 
 
-def train_cyclegan(p: Params) -> dict:
-    """Stage ``cyclegan``: phase one, CycleGAN day (A) ↔ night (B) on unpaired training traversals."""
+def train_cyclegan(p: Params, seed: int | None = None, out: Path | None = None) -> dict:
+    """Stage ``cyclegan``: phase one, CycleGAN day (A) ↔ night (B) on unpaired training traversals
+    (``seed``: default ``ch3_adapter.seed``; ``out``: default the stage's run dir)."""
     cfg = p.ch3_adapter
+    seed = cfg.seed if seed is None else seed
     train = cfg.cyclegan.train
     data = _unpaired(p)
-    seed_everything(cfg.seed)
+    seed_everything(seed)
     cg = build_cyclegan(cfg).to(choose_device(train.device))
     opts = _gan_optimizers(cg, cfg, train.lr)
 
     def step_fn(m, batch, update):
         return cyclegan_step(m, *batch, update)
 
-    return fit_alternating(cg, opts, step_fn, data, train, run_dir("cyclegan"), seed=cfg.seed,
+    return fit_alternating(cg, opts, step_fn, data, train, out or run_dir("cyclegan"), seed=seed,
                            schedulers=_schedulers(opts, train.max_steps, cfg.cyclegan.decay_from))
 
 
-def train_two_phase(p: Params) -> dict:
+def train_test_generator(p: Params) -> dict:
+    """Stage ``test_generator``: phase one again from ``ch3_adapter.test_generator_seed``; its
+    G_day→night makes the thesis-protocol night test images that no adapter was trained on."""
+    return train_cyclegan(p, seed=p.ch3_adapter.test_generator_seed, out=run_dir("test_generator"))
+
+
+def train_two_phase(p: Params, out: Path | None = None) -> dict:
     """Stage ``two_phase``: phase two, the adapter on eq:adpt_eq with the phase-one G and M frozen.
 
     The synthetic night of every day training frame, G_day→night(I_day), is computed once at
@@ -390,11 +410,11 @@ def train_two_phase(p: Params) -> dict:
     def sched(opt):
         return torch.optim.lr_scheduler.LambdaLR(opt, linear_decay(train.max_steps, cfg.cyclegan.decay_from))
 
-    return fit(adapter, loss_fn, Aligned(day, fake_night, crop=cfg.crop), train, run_dir("two_phase"),
+    return fit(adapter, loss_fn, Aligned(day, fake_night, crop=cfg.crop), train, out or run_dir("two_phase"),
                seed=cfg.seed, scheduler_factory=sched)
 
 
-def train_end_to_end(p: Params) -> dict:
+def train_end_to_end(p: Params, out: Path | None = None) -> dict:
     """Stage ``end_to_end``: CycleGAN and adapter trained together (thesis, "End-to-end training").
 
     The generators' update minimises ``L_CycleGAN + λ_adpt · L_adpt`` (λ_adpt = 1 in the thesis),
@@ -426,7 +446,7 @@ def train_end_to_end(p: Params) -> dict:
 
         return cyclegan_step(m["cyclegan"], day, night, update, adapter_term)
 
-    return fit_alternating(modules, opts, step_fn, data, train, run_dir("end_to_end"), seed=cfg.seed,
+    return fit_alternating(modules, opts, step_fn, data, train, out or run_dir("end_to_end"), seed=cfg.seed,
                            schedulers=_schedulers(opts, train.max_steps, cfg.cyclegan.decay_from))
 
 
@@ -482,6 +502,26 @@ def _dataset_scores(pred: np.ndarray, labels: np.ndarray) -> dict:
             "pixels": int(cm.sum())}
 
 
+def score_systems(M: nn.Module, adapters: dict[str, nn.Module | None], night01: torch.Tensor,
+                  label_sets: dict[str, np.ndarray], device: torch.device) -> tuple[dict, dict, dict]:
+    """Each system (adapter, or None = M alone) on night images routed as night.
+
+    Returns (labels predicted per system, M's input images per system, dataset scores per system
+    and label source of ``label_sets``).
+    """
+    preds, inputs, result = {}, {}, {}
+    for system, adapter in adapters.items():
+        pred, adapted = route(M, adapter, night01, "night", device)
+        preds[system], inputs[system] = pred.numpy(), adapted
+        result[system] = {protocol: _dataset_scores(preds[system], lab) for protocol, lab in label_sets.items()}
+    return preds, inputs, result
+
+
+def adapted_detail(adapted: dict[str, torch.Tensor], night01: torch.Tensor) -> dict[str, float]:
+    """Each adapter's finest-detail share over its input's (1 = keeps the input's balance of 2×2 detail)."""
+    return {s: detail_share_ratio(x, night01) for s, x in adapted.items() if s != "no_adapter"}
+
+
 def evaluate(p: Params) -> dict:
     """Stage ``evaluate``: metrics JSON, per-image CSVs (claims ledger), figure samples."""
     cfg = p.ch3_adapter
@@ -494,47 +534,55 @@ def evaluate(p: Params) -> dict:
     adapters = {"no_adapter": None, "two_phase": trained_adapter(cfg, "two_phase").to(device),
                 "end_to_end": trained_adapter(cfg, "end_to_end").to(device)}
     generators = {"two_phase": trained_generator(cfg, "cyclegan").to(device),
-                  "end_to_end": trained_generator(cfg, "end_to_end").to(device)}
+                  "end_to_end": trained_generator(cfg, "end_to_end").to(device),
+                  "test": trained_generator(cfg, "test_generator").to(device)}
     day_x, night_x = to_tensor(day.images), to_tensor(night.images)
-    exact = night.labels
     if not np.array_equal(day.labels, night.labels):  # same drive: the renderer's labels coincide
         print("note: day and night test labels differ; each is scored against its own")
 
     day_pred, _ = route(M, None, day_x, "day", device)
     day_pred = day_pred.numpy()
-    labels = {"exact": exact, "m_day": day_pred}   # m_day: the thesis's protocol
+    # test set -> (night images, label source -> labels); m_day = M on the paired day frame
+    generated_x = translate(generators["test"], day_x, device)
+    test_sets = {"rendered": (night_x, {"exact": night.labels, "m_day": day_pred}),
+                 "generated": (generated_x, {"exact": day.labels, "m_day": day_pred})}
     result: dict = {
         "day": {"exact": _dataset_scores(day_pred, day.labels)},
-        "night": {},
         "routing": {c: (r or "M directly") for c, r in ROUTES.items()},
         "_meta": {"day_test": day.name, "night_test": night.name, "frames": len(day_x),
                   "size": [cfg.height, cfg.width], "classes": NUM_TRAIN_CLASSES,
-                  "adapter_target": cfg.adapter.target,
-                  "protocols": {"exact": "the renderer's labels of the night frame",
-                                "m_day": "M's labels on the paired day frame (thesis protocol)"}},
+                  "adapter_target": cfg.adapter.target, "adapter_upsample": cfg.adapter.upsample,
+                  "test_generator_seed": cfg.test_generator_seed,
+                  "test_sets": {"rendered": "the rendered night test traversal (the day test drive at night)",
+                                "generated": "the day test frames translated by the test generator, a CycleGAN "
+                                             "trained as phase one's from another seed (thesis protocol)"},
+                  "protocols": {"exact": "the renderer's labels (of the night frame; of the day frame when the "
+                                         "night image is generated from it)",
+                                "m_day": "M's labels on the paired day frame (the thesis's ground truth)"}},
     }
     preds, adapted = {}, {}
-    for system, adapter in adapters.items():
-        pred, inputs = route(M, adapter, night_x, "night", device)
-        preds[system], adapted[system] = pred.numpy(), inputs
-        result["night"][system] = {}
-        for protocol, lab in labels.items():
-            result["night"][system][protocol] = _dataset_scores(preds[system], lab)
-            _write_csv(per_image_path(system, protocol), _per_image_rows(preds[system], lab, night.timestamps))
+    for test_set, (images, label_sets) in test_sets.items():
+        preds[test_set], adapted[test_set], scored = score_systems(M, adapters, images, label_sets, device)
+        result["night" if test_set == "rendered" else "generated_night"] = scored
+        for system in SYSTEMS:
+            for protocol, lab in label_sets.items():
+                _write_csv(per_image_path(system, protocol, test_set),
+                           _per_image_rows(preds[test_set][system], lab, night.timestamps))
+    result["adapted_detail_share"] = {t: adapted_detail(adapted[t], test_sets[t][0]) for t in TEST_SETS}
 
     # The day→night translations of the day test frames, against the real night render of the
     # same scene (a paired check only the synthetic world allows), and how hard they are for M.
     fakes, translation = {}, {"identity_day_vs_night": float((day_x - night_x).abs().mean())}
     per_frame_err = {}
     for name, G in generators.items():
-        fakes[name] = translate(G, day_x, device)
+        fakes[name] = generated_x if name == "test" else translate(G, day_x, device)
         err = (fakes[name] - night_x).abs().mean(dim=(1, 2, 3))
         per_frame_err[name] = err.numpy()
         translation[name] = {
             "l1_to_real_night": float(err.mean()),
             "mean_brightness": float(fakes[name].mean()),
             "m_on_fake_night_exact": _dataset_scores(route(M, None, fakes[name], "night", device)[0].numpy(),
-                                                     exact)["miou"],
+                                                     night.labels)["miou"],
         }
     translation["real_night_mean_brightness"] = float(night_x.mean())
     translation["day_mean_brightness"] = float(day_x.mean())
@@ -544,12 +592,14 @@ def evaluate(p: Params) -> dict:
     even = np.unique(np.linspace(0, n - 1, min(N_SAMPLES_EVEN, n)).round().astype(int))
     worst = [int(i) for i in np.argsort(-per_frame_err["two_phase"]) if i not in even][:N_SAMPLES_WORST]
     idx = np.concatenate([even, np.asarray(worst, dtype=int)]).astype(int)
+    rendered, generated = preds["rendered"], preds["generated"]
     samples = {
         "index": idx, "timestamps": day.timestamps[idx], "worst_translated": np.isin(idx, worst),
-        "day": day.images[idx], "night": night.images[idx], "labels": exact[idx], "pred_day": day_pred[idx],
+        "day": day.images[idx], "night": night.images[idx], "labels": night.labels[idx], "pred_day": day_pred[idx],
         **{f"fake_night_{k}": to_uint8(v[idx]) for k, v in fakes.items()},
-        **{f"pred_{k}": v[idx] for k, v in preds.items()},
-        **{f"adapted_{k}": to_uint8(adapted[k][idx]) for k in ("two_phase", "end_to_end")},
+        **{f"pred_{k}": v[idx] for k, v in rendered.items()},
+        **{f"pred_generated_{k}": v[idx] for k, v in generated.items()},
+        **{f"adapted_{k}": to_uint8(adapted["rendered"][k][idx]) for k in ("two_phase", "end_to_end")},
         **{f"translation_l1_{k}": v[idx] for k, v in per_frame_err.items()},
     }
 
@@ -559,7 +609,7 @@ def evaluate(p: Params) -> dict:
 
 
 STAGES = {"segmenter": train_segmenter, "cyclegan": train_cyclegan, "two_phase": train_two_phase,
-          "end_to_end": train_end_to_end, "evaluate": evaluate}
+          "end_to_end": train_end_to_end, "test_generator": train_test_generator, "evaluate": evaluate}
 
 
 def run(step: str, p: Params) -> dict:

@@ -8,6 +8,16 @@ doubling per level, batch norm, skip connections by concatenation (U-Net style),
 *residual output* ``A(x) = x + head(features)`` whose last layer starts at zero, so an
 untrained adapter is the identity and training starts from "M without adaptation".
 
+Upsampling (``upsample``), measured in ``benchmarks/ch3_adapter_upsampling.py``: with a 2×2
+transposed convolution of stride 2 (``transposed_k2``) every output pixel of a 2×2 block comes
+from one input pixel through its own kernel tap, so nothing ties the four together, and
+L_adpt — which only asks M's *prediction* to match — never asks them to agree: the adapted
+images carry a strong period-2 checkerboard. ``transposed_k4`` (kernel 4, stride 2, padding 1)
+overlaps the taps evenly, but each pixel of a block still sums its own pair of taps, so a
+random initialisation paints a grid on a constant map too; ``resize_conv`` upsamples bilinearly
+and then convolves (3×3), which cannot produce a fixed period-2 pattern from a smooth map
+(Odena et al. 2016, "Deconvolution and checkerboard artifacts").
+
 Input and output: RGB in [0, 1] (the output is not clamped: M normalises it like any image).
 """
 
@@ -34,13 +44,29 @@ class _ResBlock(nn.Module):
         return F.relu(x + self.body(x))
 
 
+UPSAMPLERS = ("transposed_k2", "transposed_k4", "resize_conv")
+
+
+def upsampler(kind: str, cin: int, cout: int) -> nn.Module:
+    """×2 upsampling from ``cin`` to ``cout`` channels (see the module docstring for the kinds)."""
+    if kind == "transposed_k2":
+        return nn.ConvTranspose2d(cin, cout, 2, stride=2)
+    if kind == "transposed_k4":
+        return nn.ConvTranspose2d(cin, cout, 4, stride=2, padding=1)
+    if kind == "resize_conv":
+        return nn.Sequential(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                             nn.Conv2d(cin, cout, 3, padding=1))
+    raise ValueError(f"unknown adapter upsampling {kind!r}; choose one of {', '.join(UPSAMPLERS)}")
+
+
 class Adapter(nn.Module):
     """Encoder–decoder adapter: ``levels`` max-pool steps, ``n_blocks`` ResNet blocks at the bottom.
 
     ``(B, 3, H, W) → (B, 3, H, W)``; ``H`` and ``W`` must be multiples of ``2 ** levels``.
     """
 
-    def __init__(self, channels: int = 3, width: int = 32, levels: int = 3, n_blocks: int = 3):
+    def __init__(self, channels: int = 3, width: int = 32, levels: int = 3, n_blocks: int = 3,
+                 upsample: str = "transposed_k2"):
         super().__init__()
         if levels < 1:
             raise ValueError("the adapter needs at least one level")
@@ -49,8 +75,7 @@ class Adapter(nn.Module):
         self.enc = nn.ModuleList([_double_conv(channels, widths[0])] +
                                  [_double_conv(widths[i], widths[i + 1]) for i in range(levels)])
         self.bottleneck = nn.Sequential(*[_ResBlock(widths[-1]) for _ in range(n_blocks)])
-        self.up = nn.ModuleList([nn.ConvTranspose2d(widths[i + 1], widths[i], 2, stride=2)
-                                 for i in reversed(range(levels))])
+        self.up = nn.ModuleList([upsampler(upsample, widths[i + 1], widths[i]) for i in reversed(range(levels))])
         self.dec = nn.ModuleList([_double_conv(2 * widths[i], widths[i]) for i in reversed(range(levels))])
         self.head = nn.Conv2d(widths[0], channels, 1)
         nn.init.zeros_(self.head.weight)  # identity at initialisation (residual output)
