@@ -238,6 +238,28 @@ stages:
       - results/claims/figures:
           cache: false
 
+  # The page a reader starts from (results/index.html): the claims ledger linked to its evidence,
+  # every notebook's tables and figures by label, the measured stage times. Rendered, not typed.
+  index:
+    cmd: python -m depthcast index
+    deps:
+      - src/depthcast/index_page.py
+      - src/depthcast/io.py
+      - data/reference/thesis_labels.txt
+      - results/claims.json
+      - results/data/data.html
+      - results/background/background.html
+      - results/ch3/ch3.html
+      - results/ch3_adapter/ch3_adapter.html
+      - results/ch4/ch4.html
+      - results/ch5/ch5.html
+      - results/ch6/ch6.html
+      - results/claims/claims.html
+      - results/bench
+    outs:
+      - results/index.html:
+          cache: false
+
   # Reference predictors that need no training (thesis tab:depth-accuracy), fitted on the
   # training split under the evaluation's GT kind and protocol (depthcast.evaluation.references).
   reference_train_mean:

@@ -3,7 +3,6 @@
 import hashlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,8 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from smoke_pipeline import copy_tree  # noqa: E402  (the same copy the smoke timing benchmark makes)
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 
@@ -41,14 +42,7 @@ def smoke_repo(tmp_path_factory):
     The committed benchmark JSONs (results/bench/) are kept: they are inputs the notebooks render,
     measured outside the pipeline."""
     repo = tmp_path_factory.mktemp("repo")
-    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
-                           cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
-    for rel in filter(None, files):
-        src = ROOT / rel
-        is_result = rel.startswith("results/") and not rel.startswith("results/bench/")
-        if src.is_file() and not is_result and rel != "dvc.lock":
-            (repo / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, repo / rel)
+    copy_tree(repo)
     env = dict(os.environ, PYTHONPATH=str(repo / "src"),
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as on a user's machine: __pycache__ in the deps' folders
@@ -168,6 +162,12 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert '"image/png"' in notebook and "fig:generalization_study" in notebook
     assert (repo / "results/ch6/figures/fig_generalization_study.png").is_file()
     assert all(ledger[f"C6.{i}"]["verdict"] != "not measured yet" for i in range(1, 6))
+    # the start page: every claim linked, every notebook rendered, no dead link
+    from depthcast.index_page import broken_links
+
+    index = (repo / "results/index.html").read_text(encoding="utf-8")
+    assert index.count("<tr><td>C") == len(ledger) and "Not rendered yet" not in index and "not rendered yet" not in index
+    assert broken_links(repo / "results/index.html") == []
 
 
 def test_notebook_reruns_give_identical_files(smoke_repo):

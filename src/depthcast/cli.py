@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from depthcast.config import DATASETS, DEFAULT_PARAMS, PRESETS, ConfigError, dump_params, load_params, preset
 from depthcast.errors import UserError
-from depthcast.io import atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
 
 
 def _params(args) -> int:
@@ -191,6 +194,7 @@ def _evaluate(args) -> int:
     from depthcast.models.registry import load_depth_model
 
     p = load_params(args.params)
+    check_writable(*(path.parent for path in output_paths(args.chapter, args.model).values()))
     model = as_forecast(load_depth_model(args.family, args.run_dir, p), args.target_offset)
     result = evaluate(model, p, chapter=args.chapter, name=args.model)
     fmt = lambda row: "null" if row is None else f"{row['abs_rel']:.4f}"  # noqa: E731
@@ -263,6 +267,13 @@ def _deps(args) -> int:
     return 1 if bad else 0
 
 
+def _index(args) -> int:
+    from depthcast import index_page
+
+    print(f"wrote {index_page.write()}")
+    return 0
+
+
 def _kernel(args) -> int:
     from depthcast.report.notebooks import register_kernel
 
@@ -293,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("claims", _claims, "stage: evaluate the claims ledger into results/claims.json", params=False)
     p.add_argument("--results", default="results")
     p.add_argument("-o", "--output", default="results/claims.json")
+    command("index", _index, "stage: render results/index.html, the page a reader starts from", params=False)
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
     p.add_argument("chapter", choices=["ch4", "ch4_instance", "ch5", "ch6"],
@@ -346,6 +358,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_writable(*folders: Path) -> None:
+    """Fail before any long work when an output folder cannot be created or written (a read-only
+    ``results/``, a file where a folder belongs), rather than after it, with nothing saved."""
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=folder):
+                pass
+        except OSError as err:
+            raise UserError(f"{folder}: cannot write the results there ({err.strerror or err}); nothing was "
+                            "computed") from None
+
+
+# The disk, not the code: these end in one line naming the file, not a traceback.
+_DISK_ERRORS = {errno.ENOSPC: "free space on that disk, then rerun", errno.EDQUOT: "free space (disk quota), then rerun",
+                errno.EROFS: "the file system is read-only", errno.EACCES: "no permission there",
+                errno.EPERM: "no permission there"}
+
+
+def _file_being_written(tb) -> str | None:
+    """The target of the innermost :func:`depthcast.io.atomic_write` on the traceback (writes through
+    a file object raise ``OSError`` without a file name; every output of a stage goes through it)."""
+    path = None
+    while tb is not None:
+        if tb.tb_frame.f_code is atomic_write.__code__:
+            path = tb.tb_frame.f_locals.get("path")
+        tb = tb.tb_next
+    return None if path is None else os.fspath(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -355,4 +397,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (UserError, FileNotFoundError) as err:  # bad input: one line; anything else is a bug
         print(f"depthcast: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:
+        if err.errno not in _DISK_ERRORS:
+            raise
+        where = err.filename or _file_being_written(err.__traceback__) or "(the error names no file)"
+        print(f"depthcast: {err.strerror}: {where} ({_DISK_ERRORS[err.errno]})", file=sys.stderr)
         return 1

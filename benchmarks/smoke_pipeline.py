@@ -1,0 +1,104 @@
+"""Wall-clock seconds of every stage of the ``smoke`` pipeline, from one ``dvc repro`` in a fresh copy.
+
+``python benchmarks/smoke_pipeline.py [--out results/bench/smoke_pipeline.json]`` copies the
+project's files (tracked or not ignored, without results or ``dvc.lock``, as the end-to-end test
+does) into a temporary folder, writes the smoke ``params.yaml`` there and runs ``dvc repro`` once,
+timing each stage from DVC's "Running stage" line to the next one. So the per-stage start-up
+cost (interpreter, torch, DVC's own bookkeeping) is inside each stage's time, as it is for a user.
+The JSON keeps the slowest stages first and a total beside the issue's 5-minute bar.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNNING = re.compile(r"^Running stage '([^']+)'")
+
+
+def copy_tree(dest: Path) -> None:
+    """The files a fresh clone would have, less every result (the bench JSONs are notebook inputs)."""
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+                           cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
+    for rel in filter(None, files):
+        src = ROOT / rel
+        is_result = rel.startswith("results/") and not rel.startswith("results/bench/")
+        if src.is_file() and not is_result and rel != "dvc.lock":
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+
+
+def timed_repro(repo: Path, env: dict[str, str]) -> tuple[dict[str, float], float, int]:
+    """Run ``dvc repro`` in ``repo``; seconds per stage (start line to the next start line or the end)."""
+    start = time.perf_counter()
+    stages: dict[str, float] = {}
+    current, since = None, start
+    proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=repo, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=1)
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        match = RUNNING.match(line)
+        if match:
+            now = time.perf_counter()
+            if current is not None:
+                stages[current] = round(now - since, 1)
+            current, since = match.group(1), now
+            print(f"[{now - start:7.1f} s] {current}", flush=True)
+    code = proc.wait()
+    end = time.perf_counter()
+    if current is not None:
+        stages[current] = round(end - since, 1)
+    return stages, end - start, code
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "results/bench/smoke_pipeline.json")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary copy (its path is printed)")
+    args = ap.parse_args(argv)
+    work = Path(tempfile.mkdtemp(prefix="depthcast-smoke-"))
+    try:
+        repo = work / "repo"
+        copy_tree(repo)
+        env = dict(os.environ, PYTHONPATH=str(repo / "src"), PYTHONUNBUFFERED="1",
+                   PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+        subprocess.run(["git", "init", "-q"], cwd=repo, check=True)
+        subprocess.run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], cwd=repo, env=env,
+                       check=True)
+        stages, total, code = timed_repro(repo, env)
+    finally:
+        if args.keep:
+            print(f"kept {work}")
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+    if code != 0:
+        print(f"smoke_pipeline: dvc repro failed (exit {code}) after {total / 60:.1f} min", file=sys.stderr)
+        return code
+    record = {
+        "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M"),
+        "machine": {"cpu_count": os.cpu_count(), "load_avg_1min_at_end": round(os.getloadavg()[0], 2)},
+        "total_minutes": round(total / 60, 2),
+        "bar_minutes": 5,
+        "n_stages": len(stages),
+        "stages_seconds": dict(sorted(stages.items(), key=lambda kv: -kv[1])),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    tmp.replace(args.out)
+    print(f"wrote {args.out}: {total / 60:.1f} min over {len(stages)} stages")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
