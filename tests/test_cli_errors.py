@@ -64,7 +64,7 @@ def test_evaluate_fails_before_loading_the_model_when_its_results_folder_cannot_
                      "--run-dir", "runs/ch4/m"])
     assert code == 1
     line = _one_line(capsys)
-    assert line.startswith("depthcast: results/ch4/metrics: cannot write the results there") and "nothing was computed" in line
+    assert line.startswith("depthcast: results/ch4/metrics: cannot write there") and "nothing was computed" in line
 
 
 def test_check_writable_creates_missing_folders_and_refuses_an_unwritable_one(tmp_path, monkeypatch):
@@ -75,5 +75,59 @@ def test_check_writable_creates_missing_folders_and_refuses_an_unwritable_one(tm
         raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))   # root ignores chmod: simulate it
 
     monkeypatch.setattr(cli.tempfile, "TemporaryFile", denied)
-    with pytest.raises(cli.UserError, match=r"a/b: cannot write the results there \(Permission denied\)"):
+    with pytest.raises(cli.UserError, match=r"a/b: cannot write there \(Permission denied\)"):
         cli.check_writable(tmp_path / "a/b")
+
+
+def test_train_fails_before_training_when_the_run_folder_cannot_be_written(tmp_path, monkeypatch, capsys):
+    from depthcast.experiments import ch4
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").write_text("a file where the run folders belong")
+    monkeypatch.setattr(ch4, "train", lambda *a: (_ for _ in ()).throw(AssertionError("trained first")))
+    params = tmp_path / "params.yaml"
+    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
+    capsys.readouterr()
+    assert cli.main(["train", "--params", str(params), "ch4", "monodepth2"]) == 1
+    assert _one_line(capsys).startswith("depthcast: runs/ch4: cannot write there")
+
+
+@pytest.mark.parametrize("damage", ["truncated", "not_safetensors"])
+def test_a_damaged_weights_file_is_named(tmp_path, monkeypatch, capsys, damage):
+    import torch
+    from safetensors.torch import save_file
+
+    monkeypatch.chdir(tmp_path)
+    weights = tmp_path / "runs/ch4/m/model.safetensors"
+    weights.parent.mkdir(parents=True)
+    save_file({"w": torch.zeros(256)}, str(weights))
+    whole = weights.read_bytes()
+    weights.write_bytes(whole[: len(whole) // 2] if damage == "truncated" else b"<html>a saved error page</html>")
+    params = tmp_path / "params.yaml"
+    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
+    capsys.readouterr()
+    code = cli.main(["evaluate", "--params", str(params), "--chapter", "ch4", "--model", "m", "--family", "monodepth2",
+                     "--run-dir", "runs/ch4/m"])
+    assert code == 1
+    line = _one_line(capsys)
+    assert line.startswith("depthcast: runs/ch4/m/model.safetensors: not a readable weights file (")
+    assert not (tmp_path / "results/ch4/metrics/m.json").exists()
+
+
+def test_a_truncated_encoder_weights_file_named_in_the_params_is_named(tmp_path, monkeypatch, capsys):
+    import torch
+    import yaml
+
+    monkeypatch.chdir(tmp_path)
+    weights = tmp_path / "encoder.pt"
+    torch.save({"conv1.weight": torch.zeros(64, 3, 7, 7)}, weights)
+    weights.write_bytes(weights.read_bytes()[:300])
+    params = tmp_path / "params.yaml"
+    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
+    doc = yaml.safe_load(params.read_text())
+    doc["ch4"]["model"]["encoder_weights"] = "encoder.pt"
+    params.write_text(yaml.safe_dump(doc, sort_keys=False))
+    capsys.readouterr()
+    assert cli.main(["train", "--params", str(params), "ch4", "monodepth2"]) == 1
+    assert _one_line(capsys).startswith("depthcast: encoder.pt: not a readable weights file (")
+    assert not (tmp_path / "runs/ch4/monodepth2/model.safetensors").exists()

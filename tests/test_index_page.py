@@ -83,6 +83,8 @@ def test_the_page_links_each_claim_to_its_artefact_and_every_link_resolves(tmp_p
     # the apostrophe of a heading id survives escaping
     assert index_page.broken_links(page) == [] and "18.80" in text
     assert "Not rendered yet: data, background, ch3, ch3_adapter, ch5, ch6, claims" in text
+    assert "<details><summary>claim C4.1</summary>" not in text   # no measured parts: no fold
+    assert 'href="#claims"' in text and 'id="claims"' in text
 
 
 def test_a_dead_link_is_found_and_refused(tmp_path):
@@ -93,6 +95,8 @@ def test_a_dead_link_is_found_and_refused(tmp_path):
     assert "ch4/tables/tab_gone.csv" in index_page.broken_links(page)
     page.write_text(good.replace("#tab:ablations-%E2%80%94", "#tab:nowhere-%E2%80%94"), encoding="utf-8")
     assert any("#tab:nowhere" in link for link in index_page.broken_links(page))
+    page.write_text(good.replace('href="#times"', 'href="#nowhere"'), encoding="utf-8")   # within the page
+    assert index_page.broken_links(page) == ["#nowhere"]
     page.write_text(good.replace("ch4/tables/tab_ablations.csv", "https://example.org/x.csv"), encoding="utf-8")
     assert "https://example.org/x.csv" in index_page.broken_links(page)
 

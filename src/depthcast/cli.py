@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import errno
 import os
+import pickle
 import sys
 import tempfile
 from pathlib import Path
@@ -88,6 +89,7 @@ def _train(args) -> int:
     known = getattr(module, "MODELS", None)   # chapters 5 and 6 check their variants themselves
     if known is not None and args.model not in known:
         raise UserError(f"unknown {args.chapter} model {args.model!r}; choose one of {', '.join(known)}")
+    check_writable(module.RUNS)   # a read-only run folder is found now, not at the first checkpoint
     metrics = module.train(p, args.model)
     print(f"{args.chapter}/{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
     return 0
@@ -367,7 +369,7 @@ def check_writable(*folders: Path) -> None:
             with tempfile.TemporaryFile(dir=folder):
                 pass
         except OSError as err:
-            raise UserError(f"{folder}: cannot write the results there ({err.strerror or err}); nothing was "
+            raise UserError(f"{folder}: cannot write there ({err.strerror or err}); nothing was "
                             "computed") from None
 
 
@@ -377,15 +379,33 @@ _DISK_ERRORS = {errno.ENOSPC: "free space on that disk, then rerun", errno.EDQUO
                 errno.EPERM: "no permission there"}
 
 
-def _file_being_written(tb) -> str | None:
-    """The target of the innermost :func:`depthcast.io.atomic_write` on the traceback (writes through
-    a file object raise ``OSError`` without a file name; every output of a stage goes through it)."""
+def _innermost_argument(tb, function, name: str) -> str | None:
+    """Argument ``name`` of the innermost call of ``function`` on the traceback ``tb``.
+
+    Writes through a file object raise ``OSError`` without a file name, and safetensors' errors
+    name no file; every output of a stage goes through :func:`depthcast.io.atomic_write` and every
+    weights file through :func:`safetensors.torch.load_file`, so their frames know the path."""
     path = None
     while tb is not None:
-        if tb.tb_frame.f_code is atomic_write.__code__:
-            path = tb.tb_frame.f_locals.get("path")
+        if tb.tb_frame.f_code is function.__code__:
+            path = tb.tb_frame.f_locals.get(name)
         tb = tb.tb_next
-    return None if path is None else os.fspath(path)
+    if path is None:
+        return None
+    return os.fspath(path) if isinstance(path, (str, os.PathLike)) else getattr(path, "name", None)
+
+
+def _bad_weights_file(err: BaseException) -> str | None:
+    """The weights or checkpoint file that ``err`` (truncated, not that format at all) came from, else None."""
+    if type(err).__name__ == "SafetensorError":
+        from safetensors.torch import load_file
+
+        return _innermost_argument(err.__traceback__, load_file, "filename") or "(the error names no file)"
+    if isinstance(err, (RuntimeError, EOFError, pickle.UnpicklingError)) and "torch" in sys.modules:
+        import torch
+
+        return _innermost_argument(err.__traceback__, torch.load, "f")   # a torch.save file, e.g. checkpoint.pt
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -401,6 +421,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         if err.errno not in _DISK_ERRORS:
             raise
-        where = err.filename or _file_being_written(err.__traceback__) or "(the error names no file)"
+        where = err.filename or _innermost_argument(err.__traceback__, atomic_write, "path") or "(the error names no file)"
         print(f"depthcast: {err.strerror}: {where} ({_DISK_ERRORS[err.errno]})", file=sys.stderr)
+        return 1
+    except Exception as err:
+        weights = _bad_weights_file(err)
+        if weights is None:
+            raise
+        print(f"depthcast: {weights}: not a readable weights file ({err}); retrain it or restore it", file=sys.stderr)
         return 1

@@ -161,6 +161,15 @@ def _effect(claim: dict) -> str:
     return text
 
 
+def _statement(claim: dict) -> str:
+    """The claim, with the ledger's measured parts folded underneath (the headline is the deciding part)."""
+    parts = [p.strip() for p in claim.get("detail", "").split(" | ") if p.strip()]
+    if not parts:
+        return _e(claim["statement"])
+    items = "".join(f"<li>{_e(p)}</li>" for p in parts)
+    return f"<details><summary>{_e(claim['statement'])}</summary><ul>{items}</ul></details>"
+
+
 def render(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> str:
     """The page as HTML text (links relative to ``results/``)."""
     claims_file = results / "claims.json"
@@ -192,6 +201,8 @@ def render(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> str:
     for c in claims.values():
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
     parts = [_HEAD, "<h1>depthcast: the thesis, reproduced</h1>",
+             '<p><a href="#claims">claims</a> · <a href="#notebooks">tables and figures</a> · '
+             '<a href="#times">run times</a></p>',
              "<p>Every number on this page and behind its links was measured by <code>dvc repro</code> on the "
              "synthetic driving world (or on the real datasets where a user has them). Tables show measured rows "
              "beside the thesis's reported rows, always labelled.</p>",
@@ -204,7 +215,7 @@ def render(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> str:
     for cid, c in claims.items():
         links = "<br>".join(artefact_link(label) for label in CLAIM_ARTEFACTS[cid])
         parts.append(f"<tr><td>{_e(cid)}</td><td class=\"{VERDICT_CLASS.get(c['verdict'], 'none')}\">"
-                     f"{_e(c['verdict'])}</td><td>{_e(_effect(c))}</td><td>{_e(c['statement'])}</td>"
+                     f"{_e(c['verdict'])}</td><td>{_e(_effect(c))}</td><td>{_statement(c)}</td>"
                      f"<td>{links}</td></tr>")
     parts.append("</table>")
 
@@ -275,7 +286,11 @@ def broken_links(page: Path) -> list[str]:
             broken.append(link)
             continue
         path, _, anchor = link.partition("#")
-        target = (page.parent / unquote(path)).resolve() if path else page.resolve()
+        if not path:                              # a link within the page itself
+            if anchor not in parser.ids:
+                broken.append(link)
+            continue
+        target = (page.parent / unquote(path)).resolve()
         if not target.is_file():
             broken.append(link)
         elif anchor:
@@ -308,6 +323,7 @@ td.num { text-align: right; font-variant-numeric: tabular-nums; }
 td.ok { background: #d8f0d8; } td.no { background: #f6d6d6; } td.maybe { background: #f4ecc8; }
 td.none { background: #eee; }
 img { max-width: 14em; max-height: 9em; }
+summary { cursor: pointer; } details ul { margin: 0.3em 0; padding-left: 1.2em; font-size: 0.9em; }
 .warn { background: #f6d6d6; padding: 0.5em; }
 </style></head>
 <body data-images-loaded="0" data-images-broken="0">
