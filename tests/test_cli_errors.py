@@ -64,12 +64,13 @@ def test_evaluate_fails_before_loading_the_model_when_its_results_folder_cannot_
                      "--run-dir", "runs/ch4/m"])
     assert code == 1
     line = _one_line(capsys)
-    assert line.startswith("depthcast: results/ch4/metrics: cannot write there") and "nothing was computed" in line
+    assert line.startswith("depthcast: results/ch4/metrics: cannot write there (results/ch4 is a file, not a folder)")
+    assert "nothing was computed" in line
 
 
-def test_check_writable_creates_missing_folders_and_refuses_an_unwritable_one(tmp_path, monkeypatch):
+def test_check_writable_creates_nothing_and_refuses_an_unwritable_folder(tmp_path, monkeypatch):
     cli.check_writable(tmp_path / "a/b")
-    assert (tmp_path / "a/b").is_dir() and list((tmp_path / "a/b").iterdir()) == []   # the probe is gone
+    assert list(tmp_path.iterdir()) == []      # neither the folders nor the probe
 
     def denied(*args, **kwargs):
         raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))   # root ignores chmod: simulate it

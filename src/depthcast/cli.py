@@ -361,16 +361,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_writable(*folders: Path) -> None:
-    """Fail before any long work when an output folder cannot be created or written (a read-only
-    ``results/``, a file where a folder belongs), rather than after it, with nothing saved."""
+    """Fail before any long work when an output folder cannot be written (a read-only ``results/``,
+    a file where a folder belongs), rather than after it, with nothing saved. Creates nothing: the
+    probe is a temporary file in the folder, or in its nearest existing parent."""
     for folder in folders:
+        existing = Path(folder)
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if not existing.is_dir():
+            raise UserError(f"{folder}: cannot write there ({existing} is a file, not a folder); nothing was computed")
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=folder):
+            with tempfile.TemporaryFile(dir=existing):
                 pass
         except OSError as err:
-            raise UserError(f"{folder}: cannot write there ({err.strerror or err}); nothing was "
-                            "computed") from None
+            raise UserError(f"{folder}: cannot write there ({err.strerror or err}); nothing was computed") from None
 
 
 # The disk, not the code: these end in one line naming the file, not a traceback.
