@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 import re
 import shutil
@@ -21,6 +20,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from depthcast.io import atomic_write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNNING = re.compile(r"^Running stage '([^']+)'")
@@ -92,10 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         "n_stages": len(stages),
         "stages_seconds": dict(sorted(stages.items(), key=lambda kv: -kv[1])),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    tmp.replace(args.out)
+    atomic_write_json(args.out, record, indent=1)
     print(f"wrote {args.out}: {total / 60:.1f} min over {len(stages)} stages")
     return 0
 

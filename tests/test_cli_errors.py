@@ -3,10 +3,24 @@ file, a non-zero exit, no complete-looking output, and (for a folder) before any
 
 import errno
 import os
+from pathlib import Path
 
 import pytest
 
 from depthcast import cli, io
+
+
+def _smoke_params(tmp_path, capsys) -> str:
+    """A complete params file (the smoke preset) in ``tmp_path``; its command's output discarded."""
+    params = tmp_path / "params.yaml"
+    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
+    capsys.readouterr()
+    return str(params)
+
+
+def _evaluate_m(params: str) -> int:
+    return cli.main(["evaluate", "--params", params, "--chapter", "ch4", "--model", "m", "--family", "monodepth2",
+                     "--run-dir", "runs/ch4/m"])
 
 
 def _one_line(capsys) -> str:
@@ -57,12 +71,7 @@ def test_evaluate_fails_before_loading_the_model_when_its_results_folder_cannot_
 
     import depthcast.models.registry as registry
     monkeypatch.setattr(registry, "load_depth_model", load_depth_model)
-    params = tmp_path / "params.yaml"
-    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
-    capsys.readouterr()
-    code = cli.main(["evaluate", "--params", str(params), "--chapter", "ch4", "--model", "m", "--family", "monodepth2",
-                     "--run-dir", "runs/ch4/m"])
-    assert code == 1
+    assert _evaluate_m(_smoke_params(tmp_path, capsys)) == 1
     line = _one_line(capsys)
     assert line.startswith("depthcast: results/ch4/metrics: cannot write there (results/ch4 is a file, not a folder)")
     assert "nothing was computed" in line
@@ -86,10 +95,7 @@ def test_train_fails_before_training_when_the_run_folder_cannot_be_written(tmp_p
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs").write_text("a file where the run folders belong")
     monkeypatch.setattr(ch4, "train", lambda *a: (_ for _ in ()).throw(AssertionError("trained first")))
-    params = tmp_path / "params.yaml"
-    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
-    capsys.readouterr()
-    assert cli.main(["train", "--params", str(params), "ch4", "monodepth2"]) == 1
+    assert cli.main(["train", "--params", _smoke_params(tmp_path, capsys), "ch4", "monodepth2"]) == 1
     assert _one_line(capsys).startswith("depthcast: runs/ch4: cannot write there")
 
 
@@ -104,12 +110,7 @@ def test_a_damaged_weights_file_is_named(tmp_path, monkeypatch, capsys, damage):
     save_file({"w": torch.zeros(256)}, str(weights))
     whole = weights.read_bytes()
     weights.write_bytes(whole[: len(whole) // 2] if damage == "truncated" else b"<html>a saved error page</html>")
-    params = tmp_path / "params.yaml"
-    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
-    capsys.readouterr()
-    code = cli.main(["evaluate", "--params", str(params), "--chapter", "ch4", "--model", "m", "--family", "monodepth2",
-                     "--run-dir", "runs/ch4/m"])
-    assert code == 1
+    assert _evaluate_m(_smoke_params(tmp_path, capsys)) == 1
     line = _one_line(capsys)
     assert line.startswith("depthcast: runs/ch4/m/model.safetensors: not a readable weights file (")
     assert not (tmp_path / "results/ch4/metrics/m.json").exists()
@@ -123,12 +124,10 @@ def test_a_truncated_encoder_weights_file_named_in_the_params_is_named(tmp_path,
     weights = tmp_path / "encoder.pt"
     torch.save({"conv1.weight": torch.zeros(64, 3, 7, 7)}, weights)
     weights.write_bytes(weights.read_bytes()[:300])
-    params = tmp_path / "params.yaml"
-    assert cli.main(["params", "--preset", "smoke", "-o", str(params)]) == 0
-    doc = yaml.safe_load(params.read_text())
+    params = _smoke_params(tmp_path, capsys)
+    doc = yaml.safe_load(Path(params).read_text())
     doc["ch4"]["model"]["encoder_weights"] = "encoder.pt"
-    params.write_text(yaml.safe_dump(doc, sort_keys=False))
-    capsys.readouterr()
-    assert cli.main(["train", "--params", str(params), "ch4", "monodepth2"]) == 1
+    Path(params).write_text(yaml.safe_dump(doc, sort_keys=False))
+    assert cli.main(["train", "--params", params, "ch4", "monodepth2"]) == 1
     assert _one_line(capsys).startswith("depthcast: encoder.pt: not a readable weights file (")
     assert not (tmp_path / "runs/ch4/monodepth2/model.safetensors").exists()

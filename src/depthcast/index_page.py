@@ -272,15 +272,20 @@ class _Links(HTMLParser):
                 self.links.append(a[key])
 
 
-def _parse_links(page: Path) -> _Links:
+def _parse_links(text: str) -> _Links:
     parser = _Links()
-    parser.feed(page.read_text(encoding="utf-8"))
+    parser.feed(text)
     return parser
 
 
 def broken_links(page: Path) -> list[str]:
     """The ``href`` / ``src`` values of ``page`` that name no file, or an anchor its target lacks."""
-    parser, targets, broken = _parse_links(page), {}, []
+    return _broken_links(page.read_text(encoding="utf-8"), page.parent)
+
+
+def _broken_links(text: str, folder: Path) -> list[str]:
+    """:func:`broken_links` of a page's ``text`` whose relative links start from ``folder``."""
+    parser, targets, broken = _parse_links(text), {}, []
     for link in parser.links:
         if re.match(r"^[a-z]+:", link):          # no external links: nothing here may reach the network
             broken.append(link)
@@ -290,12 +295,13 @@ def broken_links(page: Path) -> list[str]:
             if anchor not in parser.ids:
                 broken.append(link)
             continue
-        target = (page.parent / unquote(path)).resolve()
+        target = (folder / unquote(path)).resolve()
         if not target.is_file():
             broken.append(link)
         elif anchor:
             if target not in targets:
-                targets[target] = _parse_links(target).ids if target.suffix == ".html" else set()
+                targets[target] = (_parse_links(target.read_text(encoding="utf-8")).ids
+                                   if target.suffix == ".html" else set())
             if anchor not in targets[target] and unquote(anchor) not in targets[target]:
                 broken.append(link)
     return broken
@@ -303,12 +309,11 @@ def broken_links(page: Path) -> list[str]:
 
 def write(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> Path:
     """Render the page into ``results/index.html`` (atomically); refuse one with a dead link."""
-    page = atomic_write_text(results / "index.html.tmp", render(results, thesis_labels))
-    broken = broken_links(page)
+    text = render(results, thesis_labels)
+    broken = _broken_links(text, results)
     if broken:
-        page.unlink()
         raise UserError(f"{results / 'index.html'}: {len(broken)} links resolve to nothing, e.g. {broken[0]}")
-    return page.replace(results / "index.html")
+    return atomic_write_text(results / "index.html", text)
 
 
 _HEAD = """<!DOCTYPE html>
