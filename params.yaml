@@ -324,7 +324,7 @@ ch4:
     - 256
     pose_encoder: resnet18
     pose_weights: null
-    min_depth: 0.1
+    min_depth: 0.01
     max_depth: 100.0
     initial_sigmoid: null
   loss:
@@ -381,6 +381,7 @@ ch4:
         ffn: 256
         encoder_layers: 2
         decoder_layers: 2
+      min_depth: 0.01
     resnet_fpn: {}
     larger_fpn:
       channels: 128
@@ -392,12 +393,16 @@ ch4:
       pose_weights: runs/ch4/monodepth2/pose_encoder.safetensors
       object_encoder: resnet18
       object_weights: runs/ch4/monodepth2/pose_encoder.safetensors
+      min_depth: 0.01
     manydepth:
       encoder: resnet18
       encoder_weights: runs/ch4/monodepth2/depth_encoder.safetensors
       pose_encoder: resnet18
       pose_weights: runs/ch4/monodepth2/pose_encoder.safetensors
       num_bins: 32
+      min_depth: 0.01
+      init_min_depth: 0.01
+      init_max_depth: 1.0
     segmenter:
       height: 96
       width: 320
@@ -433,7 +438,7 @@ ch5:
     layers: 3
     ffn: 512
     pose_width: 256
-    min_depth: 0.1
+    min_depth: 0.01
     max_depth: 100.0
   loss:
     ssim_alpha: 0.15

@@ -17,12 +17,15 @@ Levers measured (each arm changes one thing against the row it is compared with)
 - initialisation: ``crops`` (the encoder ``python -m depthcast pretrain`` trains on the object
   crops) or ``scratch``;
 - stereo: the other camera as one more source (Monodepth2's MS), its metric baseline fixing the scale;
-- learning rate, batch size (at equal samples). Input resolution (96x320) is not measured yet.
+- learning rate, batch size (at equal samples);
+- the depth floor ``min_depth`` of ``D = 1 / (a sigma + b)``, in the network's own units (rows
+  ``preset_400*``, at the cpu preset's settings: scratch, batch 4, 400 steps).
+Input resolution (96x320) is not measured yet.
 
 Run all: ``python -m depthcast bench ch4_convergence`` (15-30 min per configuration on one
 thread; finished runs under ``runs/bench/ch4_convergence/`` are reused, so it resumes).
 ``DEPTHCAST_CONVERGENCE_ONLY=name`` trains one configuration only (to run two processes side by
-side, each on one thread). Wall times depend on the load of the machine; every run records its
+side, each on one thread); without it, the configurations not yet in the results JSON are trained. Wall times depend on the load of the machine; every run records its
 own seconds per step, and the notebook plots AbsRel against steps and against those minutes.
 """
 
@@ -43,7 +46,7 @@ RUNS = Path("runs/bench/ch4_convergence")
 SMOOTH_ROOT = RUNS / "kitti_smooth"
 BASE = dict(data="detailed", height=64, width=192, encoder="resnet18", lr=2e-4, batch_size=8, precision="fp32",
             init="crops", initial_sigmoid=None, stereo=False, steps=600, lr_decay_at=0.75, automask_warmup=100,
-            threads=1, seed=0)
+            threads=1, seed=0, min_depth=0.1)
 # name -> changes to BASE. Runs stopped early (STOPPED) keep their curves; they were stopped
 # once they had answered their question, to give the machine to the pipeline.
 CONFIGS = {
@@ -54,10 +57,18 @@ CONFIGS = {
     "detailed_sigmoid0.1_stereo": dict(initial_sigmoid=0.1, stereo=True),
     "detailed_sigmoid0.1_lr5e-4": dict(initial_sigmoid=0.1, lr=5e-4),
     "detailed_sigmoid0.1_batch4": dict(initial_sigmoid=0.1, batch_size=4, steps=1200),
+    # the cpu preset's settings (scratch, batch 4), 400 steps: the depth floor min_depth (in the
+    # network's own units, ~1/70 of metres) at 0.1 (~7 m) against 0.01 (~0.7 m)
+    "preset_400": dict(init="scratch", batch_size=4, steps=400),
+    "preset_400_floor0.01": dict(init="scratch", batch_size=4, steps=400, min_depth=0.01),
+    "preset_400_floor0.001": dict(init="scratch", batch_size=4, steps=400, min_depth=0.001),
+    "preset_400_floor0.01_lr4e-4": dict(init="scratch", batch_size=4, steps=400, min_depth=0.01, lr=4e-4),
 }
 STOPPED = {"detailed_sigmoid0.1_stereo": "stopped after step 400: 0.28 against 0.23 without stereo",
            "detailed_sigmoid0.1_lr5e-4": "stopped after step 100: 0.60 against 0.45 at lr 2e-4",
-           "detailed_sigmoid0.1_batch4": "stopped after step 600 (2400 samples): 0.24 against 0.25 at batch 8"}
+           "detailed_sigmoid0.1_batch4": "stopped after step 600 (2400 samples): 0.24 against 0.25 at batch 8",
+           "preset_400_floor0.001": "stopped after step 200: 0.57 against 0.33 at the 0.01 floor",
+           "preset_400_floor0.01_lr4e-4": "stopped after step 200: at the constant map (0.466) since step 100"}
 
 
 def settings(name: str) -> dict:
@@ -87,7 +98,7 @@ def configured(name: str):
         automask_warmup=c["automask_warmup"],
         model=ch.model.model_copy(update=dict(encoder=c["encoder"], pose_encoder=c["encoder"],
                                               encoder_weights=weights, pose_weights=weights,
-                                              initial_sigmoid=c["initial_sigmoid"])),
+                                              initial_sigmoid=c["initial_sigmoid"], min_depth=c["min_depth"])),
         train=ch.train.model_copy(update=dict(max_steps=c["steps"], lr=c["lr"], batch_size=c["batch_size"],
                                               log_every=25, checkpoint_every=100))))
     return params.model_copy(update=dict(ch4=cfg)), cfg
@@ -133,9 +144,13 @@ def collect(name: str, params, run: Path) -> dict | None:
 
 def run(cfg, timeit) -> dict:
     only = os.environ.get("DEPTHCAST_CONVERGENCE_ONLY")
+    # configurations whose runs are not on this machine keep the curves already on record (and are
+    # not trained again unless named in DEPTHCAST_CONVERGENCE_ONLY)
+    recorded = Path("results/bench/ch4_convergence.json")
+    previous = json.loads(recorded.read_text())["results"]["configs"] if recorded.is_file() else {}
     results = {}
     for name in CONFIGS:
-        if only and name != only:
+        if (only and name != only) or (not only and name in previous):
             continue
         params, c = configured(name)
         run_dir = RUNS / name
@@ -144,6 +159,10 @@ def run(cfg, timeit) -> dict:
             ch4.train(params, cfg=c, run_dir=run_dir, validate_every=100)
             (run_dir / "wall_seconds.txt").write_text(f"{time.perf_counter() - start:.1f}\n")
     for name in CONFIGS:
+        if not (RUNS / name).is_dir():
+            if name in previous:
+                results[name] = previous[name]
+            continue
         params, _ = configured(name)
         found = collect(name, params, RUNS / name)
         if found is not None:

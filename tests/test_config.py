@@ -49,6 +49,8 @@ def _cpu_with(dotted: str, value):
         ("train.lr", KeyError, "train.lr: missing key"),
         ("seed", 2**63, "seed: Input should be less than 9223372036854775808"),   # torch.manual_seed would overflow
         ("ch3.seed", -1, "ch3.seed: Input should be greater than or equal to 0"),
+        # chapter 5 starts from the chapter-4 decoder: another depth range would change its units
+        ("ch5.model.min_depth", 0.1, "<root>: ch5.model.min_depth / max_depth (0.1, 100.0) must be ch4.model's"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):
@@ -120,3 +122,22 @@ def test_params_are_read_as_yaml_1_2_like_dvc(tmp_path):
     path.write_text(dump_params(preset("cpu")) + "seed: 3\n")
     with pytest.raises(ConfigError, match='duplicate key "seed"'):
         load_params(path)
+
+
+def test_the_cpu_depth_floor_reaches_every_model_that_starts_from_the_baseline():
+    """ch4.model.min_depth (the cpu floor, README "The depth floor") in every chapter-4 family and chapter 5;
+    the paper preset keeps the thesis's 0.1."""
+    from depthcast.models.instance_depth import InstanceDepthOptions
+    from depthcast.models.insta_dm import InstaDMOptions
+    from depthcast.models.manydepth import ManyDepthOptions
+
+    for name, floor in (("cpu", 0.01), ("smoke", 0.01), ("paper", 0.1)):
+        p = preset(name)
+        assert p.ch4.model.min_depth == floor
+        assert p.ch5.model.min_depth == floor
+        if name != "paper":   # paper's instance models start from nothing: their own defaults (the thesis's)
+            inst = p.ch4.instance
+            assert InstanceDepthOptions.from_mapping(inst.ours).min_depth == floor
+            assert InstaDMOptions.from_mapping(inst.insta_dm).min_depth == floor
+            many = ManyDepthOptions.from_mapping(inst.manydepth)
+            assert (many.min_depth, many.init_min_depth) == (floor, floor)

@@ -745,6 +745,17 @@ class Params(Section):
     ch6: Ch6Config
     bench: BenchConfig
 
+    @model_validator(mode="after")
+    def _ch5_decoder_keeps_its_depth_range(self) -> "Params":
+        # chapter 5 starts its decoder from the chapter-4 baseline's: the same sigmoid -> depth map,
+        # or the started network predicts depths in other units than it learned
+        ch4, ch5 = self.ch4.model, self.ch5.model
+        if ch5.decoder_weights == TRUNK_MODEL_WEIGHTS and (ch5.min_depth, ch5.max_depth) != (ch4.min_depth, ch4.max_depth):
+            raise ValueError(f"ch5.model.min_depth / max_depth ({ch5.min_depth}, {ch5.max_depth}) must be ch4.model's "
+                             f"({ch4.min_depth}, {ch4.max_depth}): chapter 5 starts from the chapter-4 baseline's "
+                             f"decoder ({TRUNK_MODEL_WEIGHTS})")
+        return self
+
 
 # ----------------------------------------------------------------------------------------- presets
 
@@ -785,9 +796,21 @@ TRUNK_POSE_WEIGHTS = "runs/ch4/monodepth2/pose_encoder.safetensors"
 TRUNK_MODEL_WEIGHTS = "runs/ch4/monodepth2/model.safetensors"   # the whole baseline (chapter 5 reads its decoder)
 
 
-def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256), weights: str | None = None) -> dict:
+# The sigmoid's depth floor D >= min_depth (D = 1 / (a sigma + b)) is in the network's own units, and
+# a monocular model's scale is free: with the thesis's 0.1 the cpu baseline settles at ~86 m per
+# unit, which puts the floor at ~8.6 m, above the parked cars and hedges beside the road (19 % of its
+# sigmoids sit above 0.9, where the gradient vanishes). With 0.01 the scale settles at ~455 m per
+# unit, the floor at ~4.6 m, no sigmoid saturates, and the training-drive AbsRel after 400 steps
+# drops from 0.298 to 0.266 (benchmarks/ch4_convergence.py, rows preset_400*). The cpu and smoke
+# presets of chapters 4 and 5 (which starts from the chapter-4 decoder) use it; paper keeps 0.1.
+THESIS_MIN_DEPTH = 0.1
+CPU_MIN_DEPTH = 0.01
+
+
+def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256), weights: str | None = None,
+               min_depth: float = THESIS_MIN_DEPTH) -> dict:
     return dict(encoder=encoder, encoder_weights=weights, decoder_channels=list(decoder), pose_encoder=encoder,
-                pose_weights=weights, min_depth=0.1, max_depth=100.0, initial_sigmoid=None)
+                pose_weights=weights, min_depth=min_depth, max_depth=100.0, initial_sigmoid=None)
 
 
 def _pretrain(name: str) -> dict:
@@ -803,7 +826,7 @@ def _ch4(name: str) -> dict:
     if name == "smoke":
         train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
                      num_workers=0, device="cpu", deterministic=True)
-        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32",
+        return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
                     instance=_ch4_instance(name))
     if name == "cpu":
@@ -818,7 +841,7 @@ def _ch4(name: str) -> dict:
                      num_workers=0, device="cpu", deterministic=True)
         # automask_warmup: with the mask from step 0 the pose network never finds the forward motion
         # (depthkit/common.Objective); 100 unmasked steps are twice what it needed in a probe
-        return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32",
+        return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
                     instance=_ch4_instance(name))
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
@@ -833,6 +856,10 @@ def _ch4_instance(name: str) -> dict:
     """Chapter 4's instance-aware study (``ch4.instance``); see experiments/ch4_instance.py."""
     depth_w, pose_w = (TRUNK_DEPTH_WEIGHTS, TRUNK_POSE_WEIGHTS) if name != "paper" else (None, None)
     nets = dict(encoder="resnet18", encoder_weights=depth_w, pose_encoder="resnet18", pose_weights=pose_w)
+    # the baseline's depth floor (CPU_MIN_DEPTH), in every family they start from its encoders;
+    # ManyDepth's initial depth-bin range moves with it (thesis 0.1 .. 10)
+    floor = dict(min_depth=CPU_MIN_DEPTH)
+    manydepth_floor = dict(floor, init_min_depth=CPU_MIN_DEPTH, init_max_depth=100 * CPU_MIN_DEPTH)
     if name == "paper":
         # thesis ch4: EfficientNet-b5 + BiFPN (256), 512-d instance tokens, EMA 0.995; the baseline's 40
         # epochs of batch 2, here over the left-camera snippets (the masks are the segmenter's)
@@ -854,7 +881,7 @@ def _ch4_instance(name: str) -> dict:
     # from A2-A4 only in reading the ego pose from the last stage; "a larger backbone" (A7 = ours)
     # is the same ResNet-18 under a twice-wider, twice-deeper BiFPN
     ours = dict(fpn=dict(backbone="resnet18", weights=depth_w, channels=64, repeats=1), ego_width=64,
-                instance=dict(d_model=128, heads=4, ffn=256, encoder_layers=2, decoder_layers=2))
+                instance=dict(d_model=128, heads=4, ffn=256, encoder_layers=2, decoder_layers=2), **floor)
     if name == "smoke":
         train = dict(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1,
                      num_workers=0, device="cpu", deterministic=True)
@@ -878,8 +905,8 @@ def _ch4_instance(name: str) -> dict:
     return dict(masks="gt", max_instances=8, min_instance_pixels=16, ema_decay=ema, automask_warmup=warmup,
                 instance_warmup=instance_warmup,
                 lr_decay_at=0.75, train=train, ours=ours, resnet_fpn={}, larger_fpn=dict(channels=128, repeats=2),
-                insta_dm=dict(nets, object_encoder="resnet18", object_weights=pose_w),
-                manydepth=dict(nets, num_bins=32), segmenter=segmenter)
+                insta_dm=dict(nets, object_encoder="resnet18", object_weights=pose_w, **floor),
+                manydepth=dict(nets, num_bins=32, **manydepth_floor), segmenter=segmenter)
 
 
 def _ch5_variants() -> dict:
@@ -919,7 +946,8 @@ def _ch5(name: str) -> dict:
                pose_weights=TRUNK_POSE_WEIGHTS, decoder_channels=[16, 32, 64, 128, 256], decoder="monodepth2",
                decoder_weights=TRUNK_MODEL_WEIGHTS, pose_decoder_weights=TRUNK_MODEL_WEIGHTS,
                embed_channels=16 if smoke else 64, d_model=32 if smoke else 256, heads=4, layers=1 if smoke else 3,
-               ffn=64 if smoke else 512, pose_width=256, min_depth=0.1, max_depth=100.0)   # the baseline's pose decoder width
+               ffn=64 if smoke else 512, pose_width=256,   # the baseline's pose decoder width
+               min_depth=CPU_MIN_DEPTH, max_depth=100.0)   # the baseline's range: its decoder is the start
     # cpu: every network starts trained (depth, and the pose as the constant-velocity extrapolation),
     # so this is a fine-tuning: at lr 2e-4 ours' 0.5 s AbsRel went from 0.304 untrained to 0.447 in
     # 30 steps, at 1e-4 to 0.303, at 5e-5 to 0.297 (60 steps 0.293; these four with a 30-step auto-mask
