@@ -720,6 +720,68 @@ stages:
         - results/ch4/object_poses/${item}.csv:
             cache: false
 
+  # Chapter 4's diagnosis (issue: why the instance poses hurt moving objects): evaluation-only
+  # probes per instance of the test images (depth scale inside the mask, induced-flow error,
+  # centroid motion, poses from still inputs) for the models with instance poses and A5 (rigid).
+  diagnose_ch4:
+    foreach: [ours, A6, insta_dm, A5]
+    do:
+      cmd: python -m depthcast ch4-diagnose ${item}
+      deps:
+        - src/depthcast/claims
+        - src/depthcast/data/formats/common.py
+        - src/depthcast/data/formats/kitti_odometry.py
+        - src/depthcast/data/formats/kitti_raw.py
+        - src/depthcast/data/formats/synth_gt.py
+        - src/depthcast/data/kitti_frames.py
+        - src/depthcast/data/sequences.py
+        - src/depthcast/depthkit/common.py
+        - src/depthcast/depthkit/instance.py
+        - src/depthcast/depthkit/instances.py
+        - src/depthcast/depthkit/manydepth.py
+        - src/depthcast/depthkit/validation.py
+        - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/instance_diagnosis.py
+        - src/depthcast/evaluation/kitti_gt.py
+        - src/depthcast/evaluation/object_poses.py
+        - src/depthcast/experiments/ch4_instance.py
+        - src/depthcast/experiments/ch4_masks.py
+        - src/depthcast/experiments/ch4_segmenter.py
+        - src/depthcast/geometry
+        - src/depthcast/io.py
+        - src/depthcast/losses/photometric.py
+        - src/depthcast/losses/reprojection.py
+        - src/depthcast/metrics/depth.py
+        - src/depthcast/models/depth_decoder.py
+        - src/depthcast/models/encoders.py
+        - src/depthcast/models/fpn.py
+        - src/depthcast/models/insta_dm.py
+        - src/depthcast/models/instance_depth.py
+        - src/depthcast/models/instance_pose.py
+        - src/depthcast/models/instance_segmenter.py
+        - src/depthcast/models/manydepth.py
+        - src/depthcast/models/pose.py
+        - src/depthcast/models/registry.py
+        - src/depthcast/training/__init__.py
+        - src/depthcast/training/checkpoint.py
+        - src/depthcast/training/curves.py
+        - src/depthcast/training/distributed.py
+        - src/depthcast/training/loop.py
+        - data/synth/kitti
+        - runs/ch4/${item}
+      params:
+        - data.kitti_root
+        - data.height
+        - data.width
+        - eval.max_depth
+        - ch4.instance
+      metrics:
+        - results/ch4/diagnosis/${item}.json:
+            cache: false
+      outs:
+        - results/ch4/diagnosis/${item}.csv:
+            cache: false
+
   notebook_ch4:
     cmd: python -m depthcast notebook ch4
     deps:
@@ -794,7 +856,12 @@ stages:
       - results/ch4/object_poses/insta_dm.json
       - results/ch4/object_poses/insta_dm.csv
       - results/ch4/segmenter/mask_quality.json
+      - results/ch4/diagnosis/ours.json
+      - results/ch4/diagnosis/A6.json
+      - results/ch4/diagnosis/insta_dm.json
+      - results/ch4/diagnosis/A5.json
       - results/bench/ch4_convergence.json   # the depth-kit study (benchmarks/, committed)
+      - results/bench/ch4_diagnosis.json     # the diagnosis trainings (benchmarks/, committed)
       - results/bench/ch4_train_step.json
       - runs/ch4/monodepth2
     params:

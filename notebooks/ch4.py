@@ -30,7 +30,8 @@
 #
 # Everything is read from result files under `results_root` (default `results/`):
 # `ch4/metrics/*.json`, `ch4/per_image/*.csv`, `ch4/samples/*.npz` (stages `evaluate_ch4_*`),
-# `ch4/object_poses/*` (stage `object_poses_ch4`), `ch4/segmenter/mask_quality.json` (stage
+# `ch4/object_poses/*` (stage `object_poses_ch4`), `ch4/diagnosis/*` (stage `diagnose_ch4`),
+# `ch4/segmenter/mask_quality.json` (stage
 # `train_ch4_segmenter`), and the benchmarks under `bench/` (run by hand; each may be missing).
 # The baseline's training curves come from `runs/ch4/monodepth2`.
 
@@ -411,6 +412,67 @@ fig.tight_layout()
 show(fig, "fig:ch4_object_motion")
 
 # %% [markdown]
+# ## tab:ch4_diagnosis — why the instance poses hurt moving objects
+#
+# Evaluation-only probes on the test split (`evaluation/instance_diagnosis.py`, stage
+# `diagnose_ch4`), per (instance, source frame) pair, with the renderer's masks, depth, camera and
+# object poses:
+# - λ = median(median-scaled predicted depth / GT) inside the mask (1 is right) and AbsRel there;
+# - the median end-point error of the flow the model induces on the mask (its depth, ego pose
+#   and object pose, in metres by the image's median ratio) against the true flow, and the same
+#   without the object pose (rigid); the share of the mask the predicted motion puts behind the
+#   source camera;
+# - the object's motion scored on its GT centroid (rotation included) against predicting none;
+# - the predicted object translation from the real sources and from still inputs (every source
+#   the target itself): a head that reads the images predicts about zero for still inputs.
+#
+# A low flow error with λ far from 1 would be the depth / object-motion scale ambiguity at work.
+# The training rows (`benchmarks/ch4_diagnosis.py` → `bench/ch4_diagnosis.json`, run by hand) each
+# train ours with one change; their effect is on dynamic-point AbsRel and Sq Rel against the
+# study's ours.
+
+# %%
+DIAG_COLUMNS = {"lambda_median": "λ median", "lambda_mean_abs_log": "mean |log λ|", "abs_rel": "AbsRel in mask",
+                "epe_px": "flow EPE [px]", "epe_rigid_px": "flow EPE, rigid [px]",
+                "behind_share": "share behind the source camera", "centroid_error_m": "centroid error [m]",
+                "centroid_zero_error_m": "no-motion centroid error [m]", "translation_m": "|t| predicted [m]",
+                "still_translation_m": "|t| from still inputs [m]", "true_translation_m": "|t| true [m]"}
+
+
+def diagnosis_rows(row: str, kind: str, probes: dict, scores: dict, reference: dict | None) -> list[dict]:
+    out = []
+    for instances in ("moving", "parked"):
+        part = probes.get(instances) or {}
+        dyn = scores["dynamic"]
+        effect = ({"Δ AbsRel dynamic": dyn["abs_rel"] - reference["dynamic"]["abs_rel"],
+                   "Δ Sq Rel dynamic": dyn["sq_rel"] - reference["dynamic"]["sq_rel"]} if reference else
+                  {"Δ AbsRel dynamic": np.nan, "Δ Sq Rel dynamic": np.nan})
+        out.append({"row": row, "kind": kind, "instances": instances, "pairs": part.get("n", 0),
+                    "AbsRel dynamic": dyn["abs_rel"], "Sq Rel dynamic": dyn["sq_rel"], **effect,
+                    **{label: part.get(key, np.nan) for key, label in DIAG_COLUMNS.items()}})
+    return out
+
+
+diag_rows = []
+DIAG_MODELS = {**POSE_MODELS, "A5": "A5 (A6 without instance poses: the rigid control)"}
+for m, label in DIAG_MODELS.items():
+    diag_rows += diagnosis_rows(label, "probe (evaluation only)", read_json(f"{CHAPTER}/diagnosis/{m}.json"),
+                                metrics[m], None)
+diag_bench = RESULTS / "bench" / "ch4_diagnosis.json"
+if diag_bench.is_file():
+    arms = json.loads(diag_bench.read_text())["results"]["arms"]
+    reference = metrics["ours"]
+    for name, arm in arms.items():
+        if name.startswith("study"):
+            continue
+        diag_rows += diagnosis_rows(f"ours, {name}", "training (one change)", arm["probes"], arm["scores"], reference)
+else:
+    display(Markdown("_No diagnosis trainings yet (`python -m depthcast bench ch4_diagnosis`)._"))
+table(pd.DataFrame(diag_rows), "tab:ch4_diagnosis",
+      "Chapter 4's diagnosis: per (instance, source frame) pair on the test split, moving and parked objects apart; "
+      "training rows change one thing in ours (effect = its dynamic-point AbsRel / Sq Rel minus the study's ours).")
+
+# %% [markdown]
 # ## fig:qualitative_2 — depth and error of each method on the same test images
 #
 # The first test images (the same for every model): input and LiDAR GT, then each method's
@@ -666,6 +728,7 @@ else:
         test = (run.get("test") or {}).get("all") or {}
         rows.append({"configuration": name, "world": run["data"], "input": f"{run['width']}x{run['height']}",
                      "init": run["init"], "initial sigmoid": run["initial_sigmoid"] or "default (~0.5)",
+                     "depth floor": run.get("min_depth", 0.1),
                      "lr": run["lr"], "batch": run["batch_size"], "steps": run["steps"],
                      "stereo": run["stereo"], "last step": steps[-1] if steps else np.nan,
                      "AbsRel @ last step (train drives)": values[-1] if values else np.nan,

@@ -118,6 +118,15 @@ def _ch4_object_poses(args) -> int:
     return 0
 
 
+def _ch4_diagnose(args) -> int:
+    from depthcast.evaluation import instance_diagnosis
+
+    p = load_params(args.params)
+    summary = instance_diagnosis.diagnose(args.model, p)
+    print(f"ch4 diagnosis/{args.model}: {summary}")
+    return 0
+
+
 def _ch5_pose(args) -> int:
     from depthcast.data.odometry_frames import OdometryFrames
     from depthcast.evaluation import odometry
@@ -331,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     command("ch4-segmenter", _ch4_segmenter, "stage: train and score chapter 4's instance segmenter (Mask R-CNN)")
     p = command("ch4-object-poses", _ch4_object_poses, "stage: score a chapter-4 model's object motions against "
                 "the renderer's into results/ch4/object_poses/MODEL.*")
+    p.add_argument("model")
+    p = command("ch4-diagnose", _ch4_diagnose, "stage: the chapter-4 diagnosis probes (per-instance depth scale, "
+                "induced-flow error, centroid motion, still-input poses) into results/ch4/diagnosis/MODEL.*")
     p.add_argument("model")
     p = command("bench", _bench, "run benchmarks/NAME.py, write results/bench/NAME.json")
     p.add_argument("name")

@@ -51,14 +51,19 @@ def true_object_motion(T_wc_s: np.ndarray, T_wo_t: np.ndarray, T_wo_s: np.ndarra
 
 
 def load_model(name: str, params) -> torch.nn.Module:
-    from safetensors.torch import load_file
-
     if name not in MODELS:
         raise UserError(f"object poses: {name!r} predicts none; choose one of {', '.join(MODELS)}")
-    run_dir = ci.RUNS / MODELS[name]
+    return load_study_model(MODELS[name], params)
+
+
+def load_study_model(run: str, params) -> torch.nn.Module:
+    """The trained instance-study model of ``runs/ch4/<run>`` (the network, in eval mode)."""
+    from safetensors.torch import load_file
+
+    run_dir = ci.RUNS / run
     weights = run_dir / ci.WEIGHTS_NAME
     if not weights.is_file():
-        raise FileNotFoundError(f"{weights}: no trained weights (run train_ch4_instance@{MODELS[name]} first)")
+        raise FileNotFoundError(f"{weights}: no trained weights (run train_ch4_instance@{run} first)")
     model = ci.build_model(params.ch4, json.loads((run_dir / ci.MODEL_INFO).read_text())["name"])
     model.load_state_dict(load_file(weights))
     return model.eval()
