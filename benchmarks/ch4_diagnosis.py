@@ -15,7 +15,10 @@ Arms:
 - ``zero_instance_motion``: the instance head's output layer starts at zero, so every object
   starts at the identity motion (the rigid model) and moves only as far as the loss asks;
 - ``longer_training``: three times the steps (450), so that the head has 375 steps with instance
-  poses instead of 75.
+  poses instead of 75;
+- ``no_masking``: auto-mask and min-reprojection off (the thesis's chapter-4 objective has
+  neither): with them, a pixel that the object pose warps badly can drop out of the loss, and the
+  head gets no gradient from it.
 
 Run: ``python -m depthcast bench ch4_diagnosis`` (5-10 minutes per arm on two threads); runs
 under ``runs/bench/ch4_diagnosis/`` are reused, ``DEPTHCAST_DIAGNOSIS_ONLY=name`` runs one arm and
@@ -57,9 +60,17 @@ def longer_training(params):
     return params.model_copy(update=dict(ch4=params.ch4.model_copy(update=dict(instance=longer))))
 
 
+def no_masking(params):
+    """The thesis's chapter-4 objective: no auto-mask and no min-reprojection (the mean over the sources),
+    so that no pixel of an object can leave the loss."""
+    loss = params.ch4.loss.model_copy(update=dict(automask=False, min_reprojection=False))
+    return params.model_copy(update=dict(ch4=params.ch4.model_copy(update=dict(loss=loss))))
+
+
 # name -> (change of the model after it is built, change of the params); None: unchanged
 ARMS = {"zero_instance_motion": (zero_instance_motion, None),
-        "longer_training": (None, longer_training)}
+        "longer_training": (None, longer_training),
+        "no_masking": (None, no_masking)}
 
 
 def _scores(metrics: dict) -> dict:
