@@ -39,6 +39,30 @@ def copy_tree(dest: Path) -> None:
             shutil.copy2(src, dest / rel)
 
 
+# Measured footprint of one smoke `dvc repro`: up to 23 GB, half of it the run folders (~25 ResNet-18
+# trainings, each with its final checkpoint), half their copies in the DVC cache (`dvc repro` copies
+# outputs into the cache whatever cache.type says). Retained failed runs of it once filled a CI disk.
+SMOKE_FREE_GB = 25
+
+
+def smoke_copy(dest: Path) -> dict[str, str]:
+    """A fresh copy of the project in ``dest`` on the smoke preset, ready for ``dvc repro``; its environment.
+
+    Too little free space is refused up front with one line rather than failing half-way through a stage."""
+    dest.mkdir(parents=True, exist_ok=True)
+    free_gb = shutil.disk_usage(dest).free / 1e9
+    if free_gb < SMOKE_FREE_GB:
+        raise RuntimeError(f"{dest}: {free_gb:.1f} GB free; the smoke pipeline needs about {SMOKE_FREE_GB} GB")
+    copy_tree(dest)
+    env = dict(os.environ, PYTHONPATH=str(dest / "src"), PYTHONUNBUFFERED="1",
+               PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as on a user's machine: __pycache__ in the deps' folders
+    for cmd in (["git", "init", "-q"],
+                [sys.executable, "-m", "depthcast", "params", "--preset", "smoke"]):
+        subprocess.run(cmd, cwd=dest, env=env, check=True, capture_output=True)
+    return env
+
+
 def timed_repro(repo: Path, env: dict[str, str]) -> tuple[dict[str, float], float, int]:
     """Run ``dvc repro`` in ``repo``; seconds per stage (start line to the next start line or the end)."""
     start = time.perf_counter()
@@ -70,12 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(tempfile.mkdtemp(prefix="depthcast-smoke-"))
     try:
         repo = work / "repo"
-        copy_tree(repo)
-        env = dict(os.environ, PYTHONPATH=str(repo / "src"), PYTHONUNBUFFERED="1",
-                   PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-        subprocess.run(["git", "init", "-q"], cwd=repo, check=True)
-        subprocess.run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], cwd=repo, env=env,
-                       check=True)
+        env = smoke_copy(repo)
         stages, total, code = timed_repro(repo, env)
     finally:
         if args.keep:

@@ -2,7 +2,7 @@
 
 import hashlib
 import json
-import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +12,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from smoke_pipeline import copy_tree  # noqa: E402  (the same copy the smoke timing benchmark makes)
+from smoke_pipeline import smoke_copy  # noqa: E402  (the same copy the smoke timing benchmark makes)
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 
@@ -42,16 +42,14 @@ def smoke_repo(tmp_path_factory):
     The committed benchmark JSONs (results/bench/) are kept: they are inputs the notebooks render,
     measured outside the pipeline."""
     repo = tmp_path_factory.mktemp("repo")
-    copy_tree(repo)
-    env = dict(os.environ, PYTHONPATH=str(repo / "src"),
-               PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as on a user's machine: __pycache__ in the deps' folders
-    _run(["git", "init", "-q"], repo, env)
-    _run([sys.executable, "-m", "depthcast", "params", "--preset", "smoke"], repo, env)
+    env = smoke_copy(repo)
     dvc = [sys.executable, "-m", "dvc"]
     # hang guard: the smoke `dvc repro` took about 8 minutes before chapter 5 (ca. 30 stages) joined it
     _run([*dvc, "repro"], repo, env, timeout=3000)
-    return repo, env, dvc
+    yield repo, env, dvc
+    # ~23 GB (run folders and their DVC cache copies): removed even when a test failed, so that failed
+    # runs kept by pytest cannot fill the disk (`benchmarks/smoke_pipeline.py --keep` keeps a copy to look at)
+    shutil.rmtree(repo, ignore_errors=True)
 
 
 def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
