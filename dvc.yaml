@@ -680,6 +680,7 @@ stages:
         - src/depthcast/depthkit/manydepth.py
         - src/depthcast/depthkit/validation.py
         - src/depthcast/evaluation/depth.py
+        - src/depthcast/evaluation/instance_snippets.py
         - src/depthcast/evaluation/kitti_gt.py
         - src/depthcast/evaluation/object_poses.py
         - src/depthcast/experiments/ch4_instance.py
@@ -742,6 +743,7 @@ stages:
         - src/depthcast/depthkit/validation.py
         - src/depthcast/evaluation/depth.py
         - src/depthcast/evaluation/instance_diagnosis.py
+        - src/depthcast/evaluation/instance_snippets.py
         - src/depthcast/evaluation/kitti_gt.py
         - src/depthcast/evaluation/object_poses.py
         - src/depthcast/experiments/ch4_instance.py

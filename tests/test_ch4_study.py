@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from depthcast.config import preset, validate
-from depthcast.evaluation.object_poses import true_object_motion
+from depthcast.evaluation.instance_snippets import true_object_motion
 from depthcast.experiments import ch4_instance as ci
 from depthcast.geometry import instance_warp
 from depthcast.losses.reprojection import ObjectiveOptions, reprojection_term, self_supervised_loss

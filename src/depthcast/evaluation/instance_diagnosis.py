@@ -36,14 +36,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
-from tqdm import tqdm
 
-from depthcast.data.formats import synth_gt
-from depthcast.data.kitti_frames import sequence_name
-from depthcast.depthkit.instances import INSTANCE_ID_BASE, Instances, instances_from_ids
+from depthcast.depthkit.instances import Instances, instances_from_ids
 from depthcast.errors import UserError
-from depthcast.evaluation.depth import Drives, item_id, read_test_split
-from depthcast.evaluation.object_poses import MODELS, load_study_model, true_object_motion
+from depthcast.evaluation.depth import item_id
+from depthcast.evaluation.instance_snippets import TestSnippets
+from depthcast.evaluation.object_poses import MODELS, load_study_model
 from depthcast.experiments import ch4_instance as ci
 from depthcast.geometry import backproject, invert_intrinsics, source_pixel_coords
 from depthcast.geometry.projection import EPS_DEPTH
@@ -53,8 +51,6 @@ RESULTS = Path("results")
 #: the models probed: those with instance poses, and A5 (A6 without them) as the rigid control
 RIGID_CONTROL = "A5"
 DIAGNOSED = (*MODELS, RIGID_CONTROL)
-OFFSETS = (-1, 1)          # the chapter-4 sources of the target, in the order of the model's outputs
-BATCH = 8
 
 
 def scale_translation(T: torch.Tensor, scale: float) -> torch.Tensor:
@@ -118,79 +114,53 @@ def diagnose(name: str, params, results: Path = RESULTS, progress: bool = True,
             raise UserError(f"ch4 diagnosis: {name!r} is not probed; choose one of {', '.join(DIAGNOSED)}")
         model = load_study_model(name, params)
     model.eval()
-    root = params.data.root("kitti")
-    H, W = params.data.height, params.data.width
-    frames = ci.InstanceKittiFrames(root, H, W)
-    drives = Drives(root)
-    entries = [e for e in read_test_split(root) if e.cam == 2 and synth_gt.has_synth_gt(drives(e.folder).path)]
-    entries = [e for e in entries if e.frame - 1 >= 0 and e.frame + 1 in set(drives(e.folder).frame_ids(2))]
-    if not entries:
-        raise UserError("ch4 diagnosis: no left test image with synthetic GT and both neighbours")
+    snippets = TestSnippets(params, "ch4 diagnosis")
+    H, W = snippets.height, snippets.width
     inst_cfg = params.ch4.instance
     max_depth = params.eval.max_depth
     rows: list[dict[str, Any]] = []
-    tables: dict[str, tuple[dict, np.ndarray]] = {}
-    for k in tqdm(range(0, len(entries), BATCH), desc=f"ch4 diagnosis {name}", unit="batch", disable=not progress):
-        batch_entries = entries[k:k + BATCH]
-        snippets = [[frames(sequence_name(e.folder, 2), e.frame + o) for o in (-1, 0, 1)] for e in batch_entries]
-        images = torch.stack([torch.stack([torch.from_numpy(f["image"]).permute(2, 0, 1).float() / 255
-                                           for f in snip]) for snip in snippets])
-        Ks = torch.stack([torch.from_numpy(snip[1]["K"]).float() for snip in snippets])
-        ids = torch.stack([torch.stack([torch.from_numpy(f["instance"]).long() for f in snip]) for snip in snippets])
-        inst = instances_from_ids(ids[:, 1], ids[:, [0, 2]], inst_cfg.max_instances, inst_cfg.min_instance_pixels)
-        out = _forward(model, {"image": images, "K": Ks}, inst, params)
+    for batch in snippets.batches(f"ch4 diagnosis {name}", progress):
+        inst, Ks, ids = batch.instances, batch.K.float(), batch.ids
+        out = _forward(model, {"image": batch.images, "K": Ks}, inst, params)
         # the probe: every source is the target itself, its instances too
-        still_images = images[:, [1, 1, 1]]
+        still_images = batch.images[:, [1, 1, 1]]
         still_inst = instances_from_ids(ids[:, 1], ids[:, [1, 1]], inst_cfg.max_instances, inst_cfg.min_instance_pixels)
         still = _forward(model, {"image": still_images, "K": Ks}, still_inst, params)
-        for b, e in enumerate(batch_entries):
-            drive = drives(e.folder)
-            if e.folder not in tables:
-                tables[e.folder] = (synth_gt.read_objects(drive.path), synth_gt.read_camera_poses(drive.path))
-            objects, T_wc = tables[e.folder]
-            gt_full = torch.from_numpy(synth_gt.read_dense_depth(drive.path, e.frame, 2)).float()
+        for b, e in enumerate(batch.entries):
+            gt_full = torch.from_numpy(snippets.gt_depth(e)).float()
             gt = torch.nn.functional.interpolate(gt_full[None, None], size=(H, W), mode="nearest")[0, 0]
             pred = out.depths[0][b, 0].float()
             has_gt = (gt > 0) & (gt < max_depth)
             scale = _median_ratio(gt, pred, has_gt)
             pred_m = pred * scale
-            for n in range(inst.ids.shape[1]):
-                if not inst.valid[b, n]:
-                    continue
-                mask = inst.masks[b, n] & has_gt
+            for pair in snippets.pairs(batch, b):
+                mask = inst.masks[b, pair.n] & has_gt
                 if not mask.any():
                     continue
-                track = int(inst.ids[b, n]) % INSTANCE_ID_BASE
                 ratio = pred_m[mask] / gt[mask]
-                base = {"item": item_id(e), "track": track, "pixels": int(mask.sum()), "scale": scale,
-                        "lambda": float(ratio.median()), "abs_rel": float((ratio - 1).abs().mean())}
-                for j, offset in enumerate(OFFSETS):
-                    s = e.frame + offset
-                    obj_t, obj_s = objects.get(e.frame, {}).get(track), objects.get(s, {}).get(track)
-                    if obj_t is None or obj_s is None or not inst.source_valid[b, j, n]:
-                        continue
-                    T_obj_gt = torch.from_numpy(true_object_motion(T_wc[s], obj_t["T_world_obj"], obj_s["T_world_obj"]))
-                    T_ego_gt = torch.from_numpy(np.linalg.inv(T_wc[s]) @ T_wc[e.frame])
-                    T_obj = scale_translation(out.instance_poses[b, n, j].double(), scale)
-                    T_ego = scale_translation(out.ego_poses[b, j].double(), scale)
-                    T_still = scale_translation(still.instance_poses[b, n, j].double(), scale)
-                    depth_args = (pred_m[None, None].double(), Ks[b].double(), T_ego, mask)
-                    gt_args = (gt[None, None].double(), T_ego_gt, T_obj_gt)
-                    err, zero_err = centroid_errors(gt[None, None].double(), Ks[b].double(), mask, T_ego_gt,
-                                                    T_obj, T_obj_gt)
-                    epe, behind = mask_flow_epe(*depth_args, T_obj, *gt_args)
-                    epe_rigid, _ = mask_flow_epe(*depth_args, None, *gt_args)
-                    rows.append({
-                        **base, "class": obj_t["class"], "moving": bool(obj_t["moving"]), "source_offset": offset,
-                        "epe_px": epe, "behind_share": behind, "epe_rigid_px": epe_rigid,
-                        "centroid_error_m": err, "centroid_zero_error_m": zero_err,
-                        "translation_m": float(T_obj[:3, 3].norm()),
-                        "still_translation_m": float(T_still[:3, 3].norm()),
-                        "true_translation_m": float(T_obj_gt[:3, 3].norm()),
-                    })
+                T_obj_gt, T_ego_gt = torch.from_numpy(pair.T_obj), torch.from_numpy(pair.T_ego)
+                T_obj = scale_translation(out.instance_poses[b, pair.n, pair.j].double(), scale)
+                T_ego = scale_translation(out.ego_poses[b, pair.j].double(), scale)
+                T_still = scale_translation(still.instance_poses[b, pair.n, pair.j].double(), scale)
+                depth_args = (pred_m[None, None].double(), Ks[b].double(), T_ego, mask)
+                gt_args = (gt[None, None].double(), T_ego_gt, T_obj_gt)
+                err, zero_err = centroid_errors(gt[None, None].double(), Ks[b].double(), mask, T_ego_gt,
+                                                T_obj, T_obj_gt)
+                epe, behind = mask_flow_epe(*depth_args, T_obj, *gt_args)
+                epe_rigid, _ = mask_flow_epe(*depth_args, None, *gt_args)
+                rows.append({
+                    "item": item_id(e), "track": pair.track, "pixels": int(mask.sum()), "scale": scale,
+                    "lambda": float(ratio.median()), "abs_rel": float((ratio - 1).abs().mean()),
+                    "class": pair.obj["class"], "moving": bool(pair.obj["moving"]), "source_offset": pair.offset,
+                    "epe_px": epe, "behind_share": behind, "epe_rigid_px": epe_rigid,
+                    "centroid_error_m": err, "centroid_zero_error_m": zero_err,
+                    "translation_m": float(T_obj[:3, 3].norm()),
+                    "still_translation_m": float(T_still[:3, 3].norm()),
+                    "true_translation_m": float(T_obj_gt[:3, 3].norm()),
+                })
     table = pd.DataFrame(rows)
     summary = summarise(table)
-    summary.update(model=name, n_images=len(entries))
+    summary.update(model=name, n_images=len(snippets.entries))
     folder = results / "ch4" / "diagnosis"
     buf = io.StringIO()
     table.to_csv(buf, index=False, float_format="%.6g")

@@ -5,10 +5,9 @@ sees the target, both sources and the target's instances (the renderer's masks, 
 and predicts, per instance and source, the rigid motion ``T_o^i`` that acts on points already
 moved into the source camera by the ego pose (eq:iros_warping, the order ``T_o^i T_s_t``).
 
-The true motion in that frame: a point fixed to the object is ``X_obj = T_wo(t)^-1 T_wc(t) X_t``
-and is seen from the source camera at ``T_wc(s)^-1 T_wo(s) X_obj``; with the ego pose
-``T_s_t = T_wc(s)^-1 T_wc(t)`` this gives ``T_o = T_wc(s)^-1 T_wo(s) T_wo(t)^-1 T_wc(s)`` (the
-identity for a parked car). Self-supervised translations have the depth's unknown scale: each
+The true motion in that frame is
+:func:`~depthcast.evaluation.instance_snippets.true_object_motion` (the identity for a parked car).
+Self-supervised translations have the depth's unknown scale: each
 image's predicted translations are multiplied by its depth median ratio (dense GT median over
 predicted median, the evaluation's median scaling), so they are in metres.
 
@@ -27,27 +26,18 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
-from tqdm import tqdm
 
 from depthcast.claims.bootstrap import bootstrap_mean
-from depthcast.data.formats import synth_gt
-from depthcast.data.kitti_frames import sequence_name
+from depthcast.depthkit.instances import Instances
 from depthcast.errors import UserError
-from depthcast.depthkit.instances import INSTANCE_ID_BASE, Instances, instances_from_ids
-from depthcast.evaluation.depth import Drives, item_id, read_test_split
+from depthcast.evaluation.depth import item_id
+from depthcast.evaluation.instance_snippets import TestSnippets
 from depthcast.experiments import ch4_instance as ci
 from depthcast.io import atomic_write_json, atomic_write_text
 
 RESULTS = Path("results")
 #: models with instance poses, and their run dirs (A7 is ours)
 MODELS = {"ours": "ours", "A6": "A6", "insta_dm": "insta_dm"}
-BATCH = 8
-
-
-def true_object_motion(T_wc_s: np.ndarray, T_wo_t: np.ndarray, T_wo_s: np.ndarray) -> np.ndarray:
-    """``T_o = T_wc(s)^-1 T_wo(s) T_wo(t)^-1 T_wc(s)``: the object's motion from t to s, acting on
-    points in the source camera frame (module doc)."""
-    return np.linalg.inv(T_wc_s) @ T_wo_s @ np.linalg.inv(T_wo_t) @ T_wc_s
 
 
 def load_model(name: str, params) -> torch.nn.Module:
@@ -90,57 +80,28 @@ def evaluate(name: str, params, results: Path = RESULTS, progress: bool = True) 
     import cv2
 
     model = load_model(name, params)
-    root = params.data.root("kitti")
-    frames = ci.InstanceKittiFrames(root, params.data.height, params.data.width)
-    drives = Drives(root)
-    entries = [e for e in read_test_split(root) if e.cam == 2 and synth_gt.has_synth_gt(drives(e.folder).path)]
-    entries = [e for e in entries if e.frame - 1 >= 0 and e.frame + 1 in set(drives(e.folder).frame_ids(2))]
-    if not entries:
-        raise UserError("object poses: no left test image with synthetic GT and both neighbours")
-    inst_cfg = params.ch4.instance
+    snippets = TestSnippets(params, "object poses")
     rows: list[dict[str, Any]] = []
-    tables: dict[str, tuple[dict, np.ndarray]] = {}
-    for k in tqdm(range(0, len(entries), BATCH), desc=f"object poses {name}", unit="batch", disable=not progress):
-        batch_entries = entries[k:k + BATCH]
-        snippets = [[frames(sequence_name(e.folder, 2), e.frame + o) for o in (-1, 0, 1)] for e in batch_entries]
-        batch = {
-            "image": torch.stack([torch.stack([torch.from_numpy(f["image"]).permute(2, 0, 1).float() / 255
-                                               for f in snip]) for snip in snippets]),
-            "K": torch.stack([torch.from_numpy(snip[1]["K"]) for snip in snippets]),
-        }
-        ids = torch.stack([torch.stack([torch.from_numpy(f["instance"]).long() for f in snip]) for snip in snippets])
-        inst = instances_from_ids(ids[:, 1], ids[:, [0, 2]], inst_cfg.max_instances, inst_cfg.min_instance_pixels)
-        poses, depth = _predict(model, name, batch, inst, params)
-        for b, e in enumerate(batch_entries):
-            drive = drives(e.folder)
-            if e.folder not in tables:
-                tables[e.folder] = (synth_gt.read_objects(drive.path), synth_gt.read_camera_poses(drive.path))
-            objects, T_wc = tables[e.folder]
-            gt = synth_gt.read_dense_depth(drive.path, e.frame, 2)
+    for batch in snippets.batches(f"object poses {name}", progress):
+        inst = batch.instances
+        poses, depth = _predict(model, name, {"image": batch.images, "K": batch.K}, inst, params)
+        for b, e in enumerate(batch.entries):
+            gt = snippets.gt_depth(e)
             pred = cv2.resize(depth[b, 0].numpy(), (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
             scale = _median_ratio(gt, pred, params.eval.max_depth)
-            for n in range(inst.ids.shape[1]):
-                if not inst.valid[b, n]:
-                    continue
-                track = int(inst.ids[b, n]) % INSTANCE_ID_BASE
-                for j, offset in enumerate((-1, 1)):
-                    s = e.frame + offset
-                    obj_t, obj_s = objects.get(e.frame, {}).get(track), objects.get(s, {}).get(track)
-                    if obj_t is None or obj_s is None or not inst.source_valid[b, j, n]:
-                        continue
-                    T_gt = true_object_motion(T_wc[s], obj_t["T_world_obj"], obj_s["T_world_obj"])
-                    t_pred = poses[b, n, j, :3, 3].numpy().astype(np.float64) * scale
-                    t_gt = T_gt[:3, 3]
-                    rows.append({
-                        "item": item_id(e), "track": track, "class": obj_t["class"], "moving": obj_t["moving"],
-                        "source_offset": offset, "pixels": int(inst.masks[b, n].sum()), "scale": scale,
-                        **{f"gt_t{c}": float(v) for c, v in zip("xyz", t_gt)},
-                        **{f"pred_t{c}": float(v) for c, v in zip("xyz", t_pred)},
-                        "error_m": float(np.linalg.norm(t_pred - t_gt)),
-                        "zero_motion_error_m": float(np.linalg.norm(t_gt)),
-                    })
+            for pair in snippets.pairs(batch, b):
+                t_pred = poses[b, pair.n, pair.j, :3, 3].numpy().astype(np.float64) * scale
+                t_gt = pair.T_obj[:3, 3]
+                rows.append({
+                    "item": item_id(e), "track": pair.track, "class": pair.obj["class"], "moving": pair.obj["moving"],
+                    "source_offset": pair.offset, "pixels": int(inst.masks[b, pair.n].sum()), "scale": scale,
+                    **{f"gt_t{c}": float(v) for c, v in zip("xyz", t_gt)},
+                    **{f"pred_t{c}": float(v) for c, v in zip("xyz", t_pred)},
+                    "error_m": float(np.linalg.norm(t_pred - t_gt)),
+                    "zero_motion_error_m": float(np.linalg.norm(t_gt)),
+                })
     table = pd.DataFrame(rows)
-    summary: dict[str, Any] = {"model": name, "n_images": len(entries), "n_pairs": len(table)}
+    summary: dict[str, Any] = {"model": name, "n_images": len(snippets.entries), "n_pairs": len(table)}
     parts = (("moving", table[table.moving]), ("parked", table[~table.moving])) if len(table) else ()
     for label, part in parts:
         diff = (part.error_m - part.zero_motion_error_m).to_numpy()
