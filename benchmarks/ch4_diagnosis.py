@@ -16,6 +16,7 @@ Arms:
   starts at the identity motion (the rigid model) and moves only as far as the loss asks;
 - ``longer_training``: three times the steps (450), so that the head has 375 steps with instance
   poses instead of 75;
+- ``no_box_embedding``: the instance tokens without the embedding of their box (an addition of ours);
 - ``no_masking``: auto-mask and min-reprojection off (the thesis's chapter-4 objective has
   neither): with them, a pixel that the object pose warps badly can drop out of the loss, and the
   head gets no gradient from it.
@@ -67,10 +68,20 @@ def no_masking(params):
     return params.model_copy(update=dict(ch4=params.ch4.model_copy(update=dict(loss=loss))))
 
 
+def no_box_embedding(params):
+    """The instance tokens without the embedding of their normalised box (not in the thesis): only the
+    pooled features and the frame embedding."""
+    inst = params.ch4.instance
+    ours = dict(inst.ours, instance=dict(inst.ours.get("instance", {}), box_embedding=False))
+    return params.model_copy(update=dict(ch4=params.ch4.model_copy(update=dict(
+        instance=inst.model_copy(update=dict(ours=ours))))))
+
+
 # name -> (change of the model after it is built, change of the params); None: unchanged
 ARMS = {"zero_instance_motion": (zero_instance_motion, None),
         "longer_training": (None, longer_training),
-        "no_masking": (None, no_masking)}
+        "no_masking": (None, no_masking),
+        "no_box_embedding": (None, no_box_embedding)}
 
 
 def _scores(metrics: dict) -> dict:

@@ -435,8 +435,8 @@ show(fig, "fig:ch4_object_motion")
 DIAG_COLUMNS = {"lambda_median": "λ median", "lambda_mean_abs_log": "mean |log λ|", "abs_rel": "AbsRel in mask",
                 "epe_px": "flow EPE [px]", "epe_rigid_px": "flow EPE, rigid [px]",
                 "behind_share": "share behind the source camera", "centroid_error_m": "centroid error [m]",
-                "centroid_zero_error_m": "no-motion centroid error [m]", "translation_m": "|t| predicted [m]",
-                "still_translation_m": "|t| from still inputs [m]", "true_translation_m": "|t| true [m]"}
+                "centroid_zero_error_m": "no-motion centroid error [m]", "translation_m": "‖t‖ predicted [m]",
+                "still_translation_m": "‖t‖ from still inputs [m]", "true_translation_m": "‖t‖ true [m]"}
 
 
 def diagnosis_rows(row: str, kind: str, probes: dict, scores: dict, reference: dict | None) -> list[dict]:
@@ -471,6 +471,54 @@ else:
 table(pd.DataFrame(diag_rows), "tab:ch4_diagnosis",
       "Chapter 4's diagnosis: per (instance, source frame) pair on the test split, moving and parked objects apart; "
       "training rows change one thing in ours (effect = its dynamic-point AbsRel / Sq Rel minus the study's ours).")
+
+# %% [markdown]
+# ## tab:ch4_instance_head — can the instance pose head read object motion at all?
+#
+# A supervised probe (`benchmarks/ch4_instance_head.py` → `bench/ch4_instance_head.json`, run by
+# hand): the study's trained ours is frozen, every (instance, frame) ROI of the test images is
+# pooled once, and only the head's learned layers are regressed on the renderer's true object
+# motion (translation in the model's units), fitted on half of the test drives and scored on the
+# other half (or fitted on every training drive and scored on every test drive). Beside it: no
+# motion, the fit half's mean motion, and the self-supervised head itself. A head that reads the
+# temporal evidence beats "no motion" on held-out drives and predicts something else for still
+# inputs (every source the target). The control target is a fixed linear function of the
+# sources' channel-mean ROI features minus the target's: the inputs determine it exactly.
+
+# %%
+head_bench = RESULTS / "bench" / "ch4_instance_head.json"
+if head_bench.is_file():
+    head_rows = []
+    for setting, entry in json.loads(head_bench.read_text())["results"]["by_input_size"].items():
+        for target, arms in (("true object motion", entry["arms"]), ("control (inputs determine it)",
+                                                                      entry.get("control_target", {}))):
+            for name, arm in arms.items():
+                held = arm.get("held_out", arm)
+                still = arm.get("still_inputs_held_out", {})
+                for instances in ("moving", "parked"):
+                    if instances not in held:
+                        continue
+                    head_rows.append({
+                        "setting": setting, "target": target, "predictor": name, "instances": instances,
+                        "pairs": held[instances]["n"],
+                        "held-out ‖t‖ error [m]": held[instances]["translation_error_m"],
+                        "‖t‖ predicted [m]": held[instances]["translation_m"],
+                        "‖t‖ from still inputs [m]": still.get(instances, {}).get("translation_m", np.nan),
+                        "fit ‖t‖ error [m]": arm.get("fit", {}).get(instances, {}).get("translation_error_m", np.nan)})
+    table(pd.DataFrame(head_rows), "tab:ch4_instance_head",
+          "The instance pose head regressed on the true object motion (frozen features, held-out drives): "
+          "translation error against predicting no motion, and what it predicts for still inputs.")
+    sens = json.loads(head_bench.read_text())["results"]["by_input_size"].get(
+        f"{params.data.height}x{params.data.width}", {}).get("arms", {}).get("self_supervised", {}).get("sensitivity")
+    if sens:
+        display(Markdown(
+            f"The trained head's output gradient w.r.t. the target's pooled features is "
+            f"{sens['grad_norm_target'] / sens['grad_norm_sources']:.0f}x that w.r.t. a source's; the sources' "
+            f"projected tokens differ from the target's by {100 * sens['source_token_relative_difference']:.0f} %; "
+            f"the tokens' norm is {sens['token_norm']:.0f}, the frame embedding's {sens['frame_embedding_norm']:.2f}, "
+            f"the box embedding's {sens['box_embedding_norm']:.1f}."))
+else:
+    display(Markdown("_No instance-head probe yet (`python -m depthcast bench ch4_instance_head`)._"))
 
 # %% [markdown]
 # ## fig:qualitative_2 — depth and error of each method on the same test images
