@@ -193,8 +193,9 @@ stages:
       - results/ch3/metrics/single_label.json
       - results/ch3/per_image/image2label_baseline.csv
       - results/ch3/per_image/image2label_acontrario.csv
-      # chapter 4 (C4.1-C4.3)
+      # chapter 4 (C4.1-C4.5)
       - results/ch4/per_image/monodepth2.csv
+      - results/ch4/per_image/insta_dm.csv
       - results/ch4/per_image/A2.csv
       - results/ch4/per_image/A3.csv
       - results/ch4/per_image/A4.csv

@@ -278,9 +278,12 @@ table(pd.DataFrame(abl_rows).rename(columns=LABELS), "tab:ablations",
 # %% [markdown]
 # ## Paired differences behind the chapter's claims
 #
-# C4.1 (A5 vs A6 on dynamic points), C4.2 (dynamic vs static points of rigid-scene models) and
-# C4.3 (ego-pose input level, A3 P8 vs A4 P4) are decided by the claims stage
-# (`python -m depthcast claims` → `results/claims.json`, notebook `claims`). Shown here: the
+# C4.1 (A5 vs A6 on dynamic points, AbsRel and Sq Rel), C4.2 (dynamic vs static points of
+# rigid-scene models, and whether the per-category mean ranks tab:staticVSdynamic's methods
+# differently from the all-points mean), C4.3 (ego-pose input level, A3 P8 vs A4 P4), C4.4 (ours =
+# A7 vs A6) and C4.5 (ours vs ManyDepth on dynamic points and in the per-category mean) are decided
+# by the claims stage (`python -m depthcast claims` → `results/claims.json`, notebook `claims`);
+# "dynamic" is the renderer's moving objects. Shown here: the
 # per-image paired differences those claims rest on, with 95 % bootstrap intervals over the test
 # images (difference = first − second; negative = the first has the lower error).
 
@@ -517,6 +520,31 @@ if head_bench.is_file():
             f"projected tokens differ from the target's by {100 * sens['source_token_relative_difference']:.0f} %; "
             f"the tokens' norm is {sens['token_norm']:.0f}, the frame embedding's {sens['frame_embedding_norm']:.2f}, "
             f"the box embedding's {sens['box_embedding_norm']:.1f}."))
+    # held-out error on moving objects per predictor and setting, and the prediction for real vs still inputs
+    moving = pd.DataFrame([r for r in head_rows if r["instances"] == "moving" and r["target"] == "true object motion"])
+    settings = list(dict.fromkeys(moving["setting"]))
+    predictors = [p for p in dict.fromkeys(moving["predictor"]) if p != "self_supervised"]
+    fig, (ax_err, ax_still) = plt.subplots(1, 2, figsize=(11, 3.6))
+    width = 0.8 / len(settings)
+    for k, setting in enumerate(settings):
+        rows = moving[moving.setting == setting].set_index("predictor")
+        x = np.arange(len(predictors)) + k * width
+        ax_err.bar(x, [rows["held-out ‖t‖ error [m]"].get(p, np.nan) for p in predictors], width, label=setting)
+    ax_err.set_xticks(np.arange(len(predictors)) + 0.4 - width / 2,
+                      [p.replace("supervised_", "") for p in predictors], rotation=30, ha="right", fontsize=7)
+    ax_err.set_ylabel("held-out translation error [m]")
+    ax_err.set_title("moving objects (the self-supervised head: > 8 m, off the axis)", fontsize=8)
+    ax_err.legend(fontsize=7, loc="lower left")
+    heads = moving[moving.predictor.str.startswith("supervised_")]
+    ax_still.scatter(heads["‖t‖ predicted [m]"], heads["‖t‖ from still inputs [m]"], s=18)
+    top = float(np.nanmax(heads[["‖t‖ predicted [m]", "‖t‖ from still inputs [m]"]].to_numpy())) * 1.1
+    ax_still.plot([0, top], [0, top], color="grey", lw=0.8, ls="--", label="ignores the sources")
+    ax_still.set_xlabel("‖t‖ predicted from the real sources [m]")
+    ax_still.set_ylabel("‖t‖ from still inputs [m]")
+    ax_still.set_title("regressed heads, held-out moving objects", fontsize=8)
+    ax_still.legend(fontsize=7)
+    fig.tight_layout()
+    show(fig, "fig:ch4_instance_head")
 else:
     display(Markdown("_No instance-head probe yet (`python -m depthcast bench ch4_instance_head`)._"))
 

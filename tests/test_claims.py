@@ -11,6 +11,7 @@ from depthcast.claims.evidence import (
     equivalent,
     grows_with,
     paired_improvement,
+    rankings_differ,
     seed_improvement,
     share_of_items,
     subset_gap,
@@ -100,7 +101,7 @@ def test_equivalence_within_a_margin(tmp_path):
 
 def test_ledger_without_results_is_all_not_measured(tmp_path):
     ledger = evaluate_all(tmp_path)
-    assert set(ledger) == set(REGISTRY) and len(ledger) == 21
+    assert set(ledger) == set(REGISTRY) and len(ledger) == 23
     for cid, c in ledger.items():
         assert c["verdict"] == "not measured yet", cid
         assert c["effect"] is None and c["interval"] is None and c["files"], cid
@@ -110,8 +111,7 @@ def test_a_measured_claim_gets_a_real_verdict(tmp_path):
     rng = np.random.default_rng(3)
     a5 = rng.uniform(0.2, 0.3, 100)
     for run, values in {"A5": a5, "A6": a5 * 0.8}.items():
-        df = pd.DataFrame({"item": range(100), "subset": "dynamic", "abs_rel": values, "rmse": values * 20,
-                           "rmse_log": values})
+        df = pd.DataFrame({"item": range(100), "subset": "dynamic", "abs_rel": values, "sq_rel": values * 2})
         (tmp_path / "ch4/per_image").mkdir(parents=True, exist_ok=True)
         df.to_csv(tmp_path / f"ch4/per_image/{run}.csv", index=False)
     c41 = evaluate_all(tmp_path)["C4.1"]
@@ -198,6 +198,55 @@ def test_subset_gap_is_positive_when_the_worse_subset_is_worse(tmp_path):
     assert res.effect == pytest.approx(float(np.mean(static * 1.5)))
     flipped = subset_gap(tmp_path, "ch4/per_image/run.csv", "abs_rel", worse="static", better="dynamic")
     assert flipped.verdict == "not reproduced"
+
+
+def _static_dynamic(root, rel: str, static, dynamic, all_points=None):
+    """A per-image file with static, dynamic (and all-points) rows of the same images."""
+    n = len(static)
+    parts = [pd.DataFrame({"item": range(n), "subset": "static", "abs_rel": static, "sq_rel": np.asarray(static) * 2}),
+             pd.DataFrame({"item": range(n), "subset": "dynamic", "abs_rel": dynamic, "sq_rel": np.asarray(dynamic) * 2})]
+    if all_points is not None:
+        parts.append(pd.DataFrame({"item": range(n), "subset": "all", "abs_rel": all_points,
+                                   "sq_rel": np.asarray(all_points) * 2}))
+    (root / rel).parent.mkdir(parents=True, exist_ok=True)
+    pd.concat(parts).to_csv(root / rel, index=False)
+    return rel
+
+
+def test_the_per_category_mean_is_the_mean_of_each_image_s_static_and_dynamic_rows(tmp_path):
+    a = _static_dynamic(tmp_path, "ch4/per_image/a.csv", [0.1, 0.1, 0.1], [0.5, 0.3, 0.7])
+    b = _static_dynamic(tmp_path, "ch4/per_image/b.csv", [0.1, 0.1, 0.1], [0.3, 0.3, 0.3])
+    # per image (0.1 + d) / 2: a 0.3, 0.2, 0.4; b 0.2, 0.2, 0.2 -> mean improvement (0.1 + 0 + 0.2) / 3
+    res = paired_improvement(tmp_path, a, b, ["abs_rel"], subset="per_category_mean")
+    assert res.effect == pytest.approx(0.1)
+
+
+def test_rankings_differ_counts_the_run_pairs_that_swap(tmp_path):
+    rng = np.random.default_rng(5)
+    n = 80
+    noise = lambda: rng.normal(0, 0.005, n)  # noqa: E731
+    # all points: p best, then q, then r; per-category mean (static + dynamic) / 2: r best, then q, then p
+    runs = {"p": (0.10, 0.60, 0.12), "q": (0.12, 0.40, 0.14), "r": (0.14, 0.20, 0.16)}
+    files = [_static_dynamic(tmp_path, f"ch4/per_image/{k}.csv", s + noise(), d + noise(), a + noise())
+             for k, (s, d, a) in runs.items()]
+    res = rankings_differ(tmp_path, files, "abs_rel")
+    assert res.verdict == "reproduced" and res.effect == pytest.approx(3 - 0.5)   # every pair of the three swaps
+    assert "all: p, q, r" in res.detail and "per_category_mean: r, q, p" in res.detail
+    same = {k: (s, d, s + 0.02) for k, (s, d, _) in {"p": (0.10, 0.20, 0), "q": (0.12, 0.40, 0),
+                                                       "r": (0.14, 0.60, 0)}.items()}
+    files = [_static_dynamic(tmp_path, f"ch4/per_image/{k}.csv", s + noise(), d + noise(), a + noise())
+             for k, (s, d, a) in same.items()]
+    assert rankings_differ(tmp_path, files, "abs_rel").verdict == "not reproduced"
+
+
+def test_c4_5_needs_ours_better_on_dynamic_points_and_in_the_per_category_mean(tmp_path):
+    rng = np.random.default_rng(6)
+    static, dynamic = rng.uniform(0.1, 0.2, 60), rng.uniform(0.3, 0.5, 60)
+    _static_dynamic(tmp_path, "ch4/per_image/manydepth.csv", static, dynamic)
+    _static_dynamic(tmp_path, "ch4/per_image/ours.csv", static * 0.9, dynamic * 0.8)
+    assert evaluate_all(tmp_path)["C4.5"]["verdict"] == "reproduced"
+    _static_dynamic(tmp_path, "ch4/per_image/ours.csv", static * 1.5, dynamic * 0.99)   # dynamic better, mean worse
+    assert evaluate_all(tmp_path)["C4.5"]["verdict"] == "not reproduced"
 
 
 def test_a_missing_subset_column_is_not_silently_all_points(tmp_path):

@@ -103,7 +103,7 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     table = (repo / "results/ch4/tables/tab_results.md").read_text()
     assert "measured here" in table and "thesis (reported)" in table
     # chapter 4's instance-aware study: every model through the same evaluation, the object
-    # motions scored against the renderer's, the segmenter's mask quality, C4.1-C4.3 measured
+    # motions scored against the renderer's, the segmenter's mask quality, C4.1-C4.5 measured
     for name in ("ours", "insta_dm", "manydepth", *(f"A{i}" for i in range(1, 8))):
         result = json.loads((repo / f"results/ch4/metrics/{name}.json").read_text())
         assert result["_meta"]["family"] in (name, "ours") and result["all"]["abs_rel"] > 0, name
@@ -112,7 +112,7 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
     assert poses["n_images"] > 0 and poses["n_pairs"] > 0
     assert set(json.loads((repo / "results/ch4/segmenter/mask_quality.json").read_text())["per_class"]) == {
         "car", "pedestrian", "cyclist"}
-    assert all(ledger[f"C4.{i}"]["verdict"] != "not measured yet" for i in range(1, 4))
+    assert all(ledger[f"C4.{i}"]["verdict"] != "not measured yet" for i in range(1, 6))
     # chapter 5: every variant and reference scored against the GT of t+n, tab:pose's ATE, C5.1-C5.5 measured
     for name, offset in (("ours_500ms", 5), ("ours_1s", 10), ("forecast_monodepth2_500ms", 5), ("ablation_a", 5),
                          ("copy_last_1s", 10), ("train_mean_500ms", 5), ("depth_t_500ms", 5)):

@@ -45,6 +45,8 @@ CLAIM_ARTEFACTS: dict[str, tuple[str, ...]] = {
     "C4.1": ("tab:ablations",),
     "C4.2": ("tab:staticVSdynamic",),
     "C4.3": ("tab:ablations",),
+    "C4.4": ("tab:ablations",),
+    "C4.5": ("tab:staticVSdynamic",),
     "C5.1": ("tab:depth-accuracy",),
     "C5.2": ("tab:ablation",),
     "C5.3": ("tab:depth-accuracy", "tab:distance_filtred"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,3 +67,17 @@ def unpaired_bootstrap(baseline, method, lower_is_better: bool, n_boot: int = 10
     low, high = np.quantile(diffs, [alpha, 1 - alpha])
     effect = a.mean() - b.mean() if lower_is_better else b.mean() - a.mean()
     return Interval(float(effect), float(low), float(high), int(min(a.size, b.size)))
+
+
+def bootstrap_items(statistic: Callable[[np.ndarray], float], n_items: int, n_boot: int = 10_000,
+                    confidence: float = 0.95, seed: int = 0) -> Interval:
+    """Percentile bootstrap interval of ``statistic(indices)``, a statistic of ``n_items`` items
+    computed from the item indices it is given: all of them for the effect, resamples with
+    replacement for the interval (for statistics that are not a mean, e.g. a ranking's)."""
+    if n_items == 0:
+        raise ValueError("bootstrap of an empty sample")
+    rng = np.random.default_rng(seed)
+    values = np.array([statistic(rng.integers(0, n_items, size=n_items)) for _ in range(n_boot)])
+    alpha = (1 - confidence) / 2
+    low, high = np.quantile(values, [alpha, 1 - alpha])
+    return Interval(float(statistic(np.arange(n_items))), float(low), float(high), int(n_items))

@@ -4,7 +4,8 @@ Result-file conventions the chapters write (read here, nowhere else):
 
 * per-item metrics: ``results/<ch>/per_image/<run>.csv`` with an ``item`` column (image or
   sample id), an optional ``subset`` column (``all`` / ``static`` / ``dynamic`` / range ...)
-  and one column per metric;
+  and one column per metric; the subset :data:`PER_CATEGORY_MEAN` is derived from the
+  ``static`` and ``dynamic`` rows;
 * per-seed metrics: ``results/<ch>/per_seed/<run>.csv`` with a ``seed`` column and metrics.
 
 Verdict rule (one home): the 95 % bootstrap interval of the effect, signed so that > 0 is the
@@ -23,7 +24,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from depthcast.claims.bootstrap import Interval, bootstrap_mean, paired_bootstrap
+from depthcast.claims.bootstrap import Interval, bootstrap_items, bootstrap_mean, paired_bootstrap
 from depthcast.claims.registry import ClaimResult
 from depthcast.metrics.depth import METRICS
 
@@ -51,9 +52,21 @@ def _absent(root: Path, files: Sequence[str]) -> ClaimResult | None:
     return not_measured(files, f"missing: {', '.join(missing)}") if missing else None
 
 
+#: the thesis's "per static/dynamic category mean": per image, the mean of its static and dynamic
+#: rows (images with both), so its mean over images is (static + dynamic) / 2 on those images
+PER_CATEGORY_MEAN = "per_category_mean"
+
+
 def _read(root: Path, rel: str, key: str, subset: str | None) -> pd.DataFrame:
     """Rows of one subset (a file without a ``subset`` column holds only ``all``)."""
     df = pd.read_csv(root / rel)
+    if subset == PER_CATEGORY_MEAN:
+        if "subset" not in df.columns:
+            raise ValueError(f"{rel}: no 'subset' column, so no static / dynamic rows for the per-category mean")
+        static, dynamic = (df[df["subset"] == s].set_index(key) for s in ("static", "dynamic"))
+        both = static.index.intersection(dynamic.index)
+        numeric = static.select_dtypes("number").columns.intersection(dynamic.select_dtypes("number").columns)
+        return ((static.loc[both, numeric] + dynamic.loc[both, numeric]) / 2).sort_index()
     if subset is not None:
         if "subset" in df.columns:
             df = df[df["subset"] == subset]
@@ -218,6 +231,39 @@ def subset_gap(root: Path, rel: str, metric: str, worse: str, better: str, extra
     # "improvement" of `better` over `worse`: > 0 when `worse` really is worse
     iv = paired_bootstrap(w.loc[common, metric], b.loc[common, metric], LOWER_IS_BETTER[metric])
     return _combine({f"{metric} {worse} − {better}": iv}, [rel], extra)
+
+
+def rankings_differ(root: Path, runs: Sequence[str], metric: str, first: str = "all",
+                    second: str = PER_CATEGORY_MEAN, extra: str = "") -> ClaimResult:
+    """The runs ranked by their mean ``metric`` on subset ``first`` and on ``second`` (the same
+    images) come out in different orders.
+
+    Effect: the number of run pairs the two rankings order oppositely (Kendall distance) minus one
+    half, so > 0 when at least one pair swaps; its interval by resampling the images. Reproduced
+    when nearly every resample swaps a pair, not reproduced when nearly none does."""
+    files = list(runs)
+    if absent := _absent(root, files):
+        return absent
+    frames_a, common_a = _paired_items(root, files, first)
+    frames_b, common_b = _paired_items(root, files, second)
+    common = common_a.intersection(common_b)
+    if len(common) == 0:
+        return _no_common_items(files)
+    a = np.stack([f.loc[common, metric].to_numpy(dtype=float) for f in frames_a], axis=1)   # (images, runs)
+    b = np.stack([f.loc[common, metric].to_numpy(dtype=float) for f in frames_b], axis=1)
+    upper = np.triu_indices(len(files), k=1)
+
+    def swapped_pairs(idx: np.ndarray) -> float:
+        ma, mb = a[idx].mean(axis=0), b[idx].mean(axis=0)
+        da, db = np.sign(ma[:, None] - ma[None]), np.sign(mb[:, None] - mb[None])
+        return float((da[upper] * db[upper] < 0).sum()) - 0.5
+
+    iv = bootstrap_items(swapped_pairs, len(common))
+    order = lambda m: ", ".join(Path(files[i]).stem for i in np.argsort(m))  # noqa: E731  (best first)
+    lower = LOWER_IS_BETTER[metric]
+    ranked = [order(x if lower else -x) for x in (a.mean(axis=0), b.mean(axis=0))]
+    detail = f"best first, {first}: {ranked[0]}; {second}: {ranked[1]}"
+    return _combine({f"{metric} run pairs swapped − 0.5": iv}, files, f"({detail}) {extra}".strip())
 
 
 def all_of(results: Sequence[ClaimResult]) -> ClaimResult:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from depthcast.claims.evidence import (
+    PER_CATEGORY_MEAN,
     VERDICT_OF_SIGN,
     all_of,
     combined_verdict,
@@ -23,6 +24,7 @@ from depthcast.claims.evidence import (
     paired_values,
     per_image,
     per_seed,
+    rankings_differ,
     seed_improvement,
     share_of_flags,
     share_of_items,
@@ -187,16 +189,30 @@ def _c3_8(root: Path) -> ClaimResult:
 
 
 # ------------------------------------------------------------------------------------ chapter 4
+#: the thesis's metrics in its chapter-4 static / dynamic comparison (tab:staticVSdynamic)
+CH4_METRICS = ["abs_rel", "sq_rel"]
+#: the methods of tab:staticVSdynamic measured here
+CH4_STATIC_VS_DYNAMIC = ("manydepth", "insta_dm", "ours", "monodepth2")
+#: "dynamic" here is the renderer's moving objects; the thesis's (every instance of a movable class,
+#: parked cars included) is not scored yet
+CH4_DYNAMIC_NOTE = "(dynamic = the renderer's moving objects)"
+
+
 @claim("C4.1", "ch4", "Piece-wise rigid instance poses improve depth, mostly on dynamic objects (A5 vs A6).")
 def _c4_1(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch4", "A5"), per_image("ch4", "A6"), DEPTH, subset="dynamic")
+    return paired_improvement(root, per_image("ch4", "A5"), per_image("ch4", "A6"), CH4_METRICS, subset="dynamic",
+                              extra=CH4_DYNAMIC_NOTE)
 
 
 @claim("C4.2", "ch4", "Rigid-scene models are much worse on dynamic than static points; static points dominate "
        "the all-points mean, so the per-category mean ranks methods differently.")
 def _c4_2(root: Path) -> ClaimResult:
-    return subset_gap(root, per_image("ch4", "monodepth2"), "abs_rel", worse="dynamic", better="static",
-                      extra="(the ranking part is read from tab:staticVSdynamic)")
+    return all_of([
+        subset_gap(root, per_image("ch4", "monodepth2"), "abs_rel", worse="dynamic", better="static",
+                   extra=CH4_DYNAMIC_NOTE),
+        rankings_differ(root, [per_image("ch4", m) for m in CH4_STATIC_VS_DYNAMIC], "abs_rel",
+                        extra="(the methods of tab:staticVSdynamic; all points vs the per-category mean)"),
+    ])
 
 
 @claim("C4.3", "ch4", "The ego-pose head is sensitive to its input feature level (P4 best).")
@@ -210,6 +226,21 @@ def _c4_3(root: Path) -> ClaimResult:
         paired_improvement(root, per_image("ch4", "A2"), per_image("ch4", "A4"), ["abs_rel"],
                            extra="(A4, P4, against A2, P16)"),
     ])
+
+
+@claim("C4.4", "ch4", "The full model (A7, the larger pyramid) is better than A6 (tab:ablations).")
+def _c4_4(root: Path) -> ClaimResult:
+    return paired_improvement(root, per_image("ch4", "A6"), per_image("ch4", "ours"), CH4_METRICS,
+                              extra="(ours = A7; all points)")
+
+
+@claim("C4.5", "ch4", "Ours is better than the ManyDepth-style baseline on dynamic points and in the per-category "
+       "mean (tab:staticVSdynamic).")
+def _c4_5(root: Path) -> ClaimResult:
+    ours, manydepth = per_image("ch4", "ours"), per_image("ch4", "manydepth")
+    return all_of([paired_improvement(root, manydepth, ours, CH4_METRICS, subset="dynamic", extra=CH4_DYNAMIC_NOTE),
+                   paired_improvement(root, manydepth, ours, CH4_METRICS, subset=PER_CATEGORY_MEAN,
+                                      extra="(per-category mean: per image, (static + dynamic) / 2)")])
 
 
 # ------------------------------------------------------------------------------------ chapter 5
