@@ -97,7 +97,6 @@ def collect(model, params, size: tuple[int, int], split: str = "test") -> list[d
     batches = []
     for batch in snippets.batches("instance head probe"):
         inst, images, Ks, ids = batch.instances, batch.images, batch.K, batch.ids
-        still_inst = instances_from_ids(ids[:, 1], ids[:, [1, 1]], cfg.max_instances, cfg.min_instance_pixels)
         B, N = inst.boxes.shape[:2]
         with torch.no_grad():
             out = family.forward(model, images, Ks, 1, [0, 2], ci.SOURCE_IS_EARLIER, inst)
@@ -108,6 +107,7 @@ def collect(model, params, size: tuple[int, int], split: str = "test") -> list[d
                 extra["own_boxes"] = own
                 extra["own_pooled"] = real_roi(captured["feats"], [own[b, f] for f in range(own.shape[1])
                                                                    for b in range(B)], captured["sizes"])
+                still_inst = instances_from_ids(ids[:, 1], ids[:, [1, 1]], cfg.max_instances, cfg.min_instance_pixels)
                 family.forward(model, images[:, [1, 1, 1]], Ks, 1, [0, 2], ci.SOURCE_IS_EARLIER, still_inst)
                 extra["still_pooled"] = captured["pooled"]
             else:

@@ -491,8 +491,9 @@ table(pd.DataFrame(diag_rows), "tab:ch4_diagnosis",
 # %%
 head_bench = RESULTS / "bench" / "ch4_instance_head.json"
 if head_bench.is_file():
+    head_probe = json.loads(head_bench.read_text())["results"]["by_input_size"]
     head_rows = []
-    for setting, entry in json.loads(head_bench.read_text())["results"]["by_input_size"].items():
+    for setting, entry in head_probe.items():
         for target, arms in (("true object motion", entry["arms"]), ("control (inputs determine it)",
                                                                       entry.get("control_target", {}))):
             for name, arm in arms.items():
@@ -511,8 +512,8 @@ if head_bench.is_file():
     table(pd.DataFrame(head_rows), "tab:ch4_instance_head",
           "The instance pose head regressed on the true object motion (frozen features, held-out drives): "
           "translation error against predicting no motion, and what it predicts for still inputs.")
-    sens = json.loads(head_bench.read_text())["results"]["by_input_size"].get(
-        f"{params.data.height}x{params.data.width}", {}).get("arms", {}).get("self_supervised", {}).get("sensitivity")
+    sens = head_probe.get(f"{params.data.height}x{params.data.width}", {}).get("arms", {}).get(
+        "self_supervised", {}).get("sensitivity")
     if sens:
         display(Markdown(
             f"The trained head's output gradient w.r.t. the target's pooled features is "
