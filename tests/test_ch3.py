@@ -15,7 +15,8 @@ from depthcast.experiments.ch3.common import (Objective, PairedCGAN, PairedDatas
 from depthcast.losses.acontrario import (LAMBDA_STRATEGIES, PAIRINGS, acontrario_conditions, acontrario_labels,
                                          derangement, discriminator_loss, generator_adversarial_loss, lambdas,
                                          pairing_losses)
-from depthcast.metrics.gan import fid, inception_score, kmeans, assign_bins, ndb, nyu_depth_errors, patches
+from depthcast.metrics.gan import (fit_bins, frechet_distance, kernel_distance, ndb, nyu_depth_errors, patches,
+                                  split_inception_score)
 from depthcast.models.biggan import BigGanGenerator, Classifier, ProjectionDiscriminator
 from depthcast.models.pix2pix import (ConditionalPatchD, DOut, MultiscalePatchD, UnetGenerator, depth_resnet_generator,
                                       feature_matching_loss)
@@ -311,27 +312,55 @@ def test_biggan_generator_projection_discriminator_and_classifier():
 def test_fid_known_values():
     rng = np.random.default_rng(0)
     a = rng.normal(size=(4000, 3))
-    assert fid(a, a) == pytest.approx(0.0, abs=1e-6)
+    assert frechet_distance(a, a) == pytest.approx(0.0, abs=1e-6)
     shift = np.array([1.0, 2.0, 0.0])
-    assert fid(a, a + shift) == pytest.approx(5.0, rel=1e-6)   # same covariance: |Δμ|²
+    assert frechet_distance(a, a + shift) == pytest.approx(5.0, rel=1e-6)   # same covariance: |Δμ|²
+    # independent Gaussians N(0, I) and N(0, 4 I) in 3-D: Tr(I + 4I − 2·2I) = 3
+    b = rng.normal(size=(20000, 3)) * 2
+    assert frechet_distance(rng.normal(size=(20000, 3)), b) == pytest.approx(3.0, abs=0.1)
+
+
+def test_kernel_distance_known_values():
+    # every sample in one subset: the unbiased MMD² with k(x, y) = (x·y / D + 1)³, by hand
+    x, y = [0.0, 1.0, 2.0], [1.0, 2.0, 4.0]
+
+    def k(u, v):
+        return (u * v + 1) ** 3
+
+    m = len(x)
+    xx = sum(k(u, v) for i, u in enumerate(x) for j, v in enumerate(x) if i != j)
+    yy = sum(k(u, v) for i, u in enumerate(y) for j, v in enumerate(y) if i != j)
+    xy = sum(k(u, v) for u in x for v in y)
+    expected = (xx + yy) / (m * (m - 1)) - 2 * xy / m**2
+    mean, std = kernel_distance(np.array(x)[:, None], np.array(y)[:, None], subsets=5)
+    assert mean == pytest.approx(expected) and std == pytest.approx(0.0, abs=1e-9)
+    rng = np.random.default_rng(0)
+    same = kernel_distance(rng.normal(size=(600, 8)), rng.normal(size=(600, 8)), subsets=20, subset_size=300)
+    apart = kernel_distance(rng.normal(size=(600, 8)), rng.normal(1.0, 1.0, size=(600, 8)), subsets=20, subset_size=300)
+    assert abs(same[0]) < 3 * same[1] + 1e-3 < apart[0]
+    r, f = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
+    assert kernel_distance(r, f, subset_size=20, seed=3) == kernel_distance(r, f, subset_size=20, seed=3)
 
 
 def test_inception_score_known_values():
-    confident = np.eye(10)[np.arange(1000) % 10]
-    assert inception_score(confident)[0] == pytest.approx(10.0, rel=0.05)
-    sorted_by_class = np.eye(10)[np.repeat(np.arange(10), 100)]     # as generated, class by class
-    assert inception_score(sorted_by_class)[0] == pytest.approx(10.0, rel=0.05)
-    assert inception_score(np.tile(np.eye(10)[:1], (1000, 1)))[0] == pytest.approx(1.0)
-    assert inception_score(np.full((1000, 10), 0.1))[0] == pytest.approx(1.0)
+    confident = 30 * np.eye(10)[np.arange(1000) % 10]                 # logits: one sure class each
+    assert split_inception_score(confident)[0] == pytest.approx(10.0, rel=0.05)
+    sorted_by_class = 30 * np.eye(10)[np.repeat(np.arange(10), 100)]  # as generated, class by class
+    assert split_inception_score(sorted_by_class)[0] == pytest.approx(10.0, rel=0.05)
+    assert split_inception_score(np.tile(30 * np.eye(10)[:1], (1000, 1)))[0] == pytest.approx(1.0)
+    assert split_inception_score(np.zeros((1000, 10)))[0] == pytest.approx(1.0)   # uniform: no information
+    logits = np.random.default_rng(0).normal(0, 3, (500, 10))
+    assert split_inception_score(logits, seed=1) == split_inception_score(logits, seed=1)   # fixed permutation
 
 
 def test_ndb_known_answers():
     rng = np.random.default_rng(0)
     train = np.concatenate([rng.normal(-5, 0.1, (500, 2)), rng.normal(5, 0.1, (500, 2))])
-    centres = kmeans(train, 2, seed=0)
-    tb = assign_bins(train, centres)
+    bins = fit_bins(train, 2, seed=0)
+    assert sorted(bins.cluster_centers_[:, 0].round()) == [-5.0, 5.0]
+    tb = bins.predict(train)
     assert ndb(tb, tb, 2) == (0, 0.0)
-    collapsed = assign_bins(rng.normal(5, 0.1, (500, 2)), centres)   # every sample in one mode
+    collapsed = bins.predict(rng.normal(5, 0.1, (500, 2)))   # every sample in one mode
     assert ndb(tb, collapsed, 2) == (2, 1.0)
     p = patches(np.arange(2 * 4 * 6).reshape(2, 4, 6).astype(float), 2)
     assert p.shape == (12, 4) and p[0].tolist() == [0, 1, 6, 7]

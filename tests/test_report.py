@@ -13,7 +13,7 @@ from depthcast.report.notebooks import NotebookError, execute
 from depthcast.report.tables import MEASURED, THESIS, label_to_name, latex_text, with_sources, write_table
 
 NOTEBOOK = """# %% tags=["parameters"]
-value = 1
+value = 0
 out_root = "results"
 
 # %%
@@ -36,6 +36,12 @@ def test_notebook_publishes_all_or_nothing(tmp_path):
     out = execute("demo", {"value": 1}, notebooks=tmp_path / "nb", results=res)
     assert [p.name for p in out] == ["demo.html", "demo.ipynb", "tables"]
     assert "ran with 1" in (res / "demo/demo.ipynb").read_text()
+    # the report: outputs without code, the run's parameters once (papermill's value, not the default)
+    html = (res / "demo/demo.html").read_text()
+    assert "ran with 1" in html and "import pathlib" not in html and "print(" not in html
+    assert html.count("Parameters of this run") == 1 and "<code>value = 1</code>" in html and "value = 0" not in html
+    assert "out_root" not in html
+    assert "import pathlib" in (res / "demo/demo.ipynb").read_text()   # the notebook keeps its code
     assert (res / "demo/tables/tab_demo.csv").read_text() == "a\n1\n"
     assert sorted(p.name for p in res.iterdir()) == ["demo"]  # no staging left behind
     shutil.rmtree(res)

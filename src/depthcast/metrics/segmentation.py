@@ -11,13 +11,16 @@ With ``n_ij`` the number of pixels of ground-truth class ``i`` predicted as clas
 
 A class that appears in neither the ground truth nor the prediction has no IoU (NaN) and does
 not enter the means; a class predicted but absent from the ground truth has IoU 0 and does.
-Pixels whose label is ``ignore_index`` are not counted.
+Pixels whose label is ``ignore_index`` are not counted. The counting is torchmetrics'
+(``multiclass_confusion_matrix``); the scores follow the definitions above (torchmetrics' IoU
+averages treat a class absent from both maps differently, hence the means here).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
+from torchmetrics.functional.classification import multiclass_confusion_matrix
 
 IGNORE_INDEX = 255
 
@@ -34,12 +37,11 @@ def confusion_matrix(pred, target, num_classes: int, ignore_index: int = IGNORE_
         raise ValueError(f"prediction and target differ in size: {tuple(torch.as_tensor(pred).shape)} vs "
                          f"{tuple(torch.as_tensor(target).shape)}")
     keep = t != ignore_index
-    p, t = p[keep], t[keep]
-    for name, x in (("target", t), ("prediction", p)):
+    for name, x in (("target", t[keep]), ("prediction", p[keep])):
         if x.numel() and (int(x.min()) < 0 or int(x.max()) >= num_classes):
             raise ValueError(f"{name} holds labels outside [0, {num_classes}) other than {ignore_index}")
-    counts = torch.bincount(t * num_classes + p, minlength=num_classes * num_classes)
-    return counts.reshape(num_classes, num_classes).cpu().numpy().astype(np.int64)
+    counts = multiclass_confusion_matrix(p, t, num_classes, ignore_index=ignore_index, validate_args=False)
+    return counts.cpu().numpy().astype(np.int64)
 
 
 def per_class_iou(cm: np.ndarray) -> np.ndarray:

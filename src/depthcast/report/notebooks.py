@@ -1,7 +1,9 @@
 """Execute a jupytext ``py:percent`` notebook with papermill into ``results/<name>/``.
 
 The executed ``.ipynb`` and its ``.html`` appear only when every cell succeeded (written in a
-temporary folder, then moved), and carry no timestamps, so reruns give the same files.
+temporary folder, then moved), and carry no timestamps, so reruns give the same files. The
+``.ipynb`` keeps the code; the ``.html`` is the report: prose, tables and figures, no code cells,
+and the run's parameters once.
 """
 
 from __future__ import annotations
@@ -32,6 +34,31 @@ def _strip_volatile(nb) -> None:
         cell.metadata.pop("execution", None)
 
 
+PARAMETER_TAGS = ("parameters", "injected-parameters")  # the notebook's defaults; papermill's values
+
+
+def report_html(nb) -> str:
+    """The reader's HTML of an executed notebook: no code inputs or prompts, and the parameters
+    cell with papermill's injected copy replaced by one note of the values the run used."""
+    import copy
+
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    report = copy.deepcopy(nb)
+    tagged = [c for c in report.cells if set(c.metadata.get("tags", [])) & set(PARAMETER_TAGS)]
+    if tagged:
+        used = next((c for c in tagged if "injected-parameters" in c.metadata.get("tags", [])), tagged[0])
+        values = "\n".join(f"- `{line}`" for line in used.source.splitlines()  # out_root: the staging folder
+                           if line.strip() and not line.startswith(("#", "out_root")))
+        note = nbformat.v4.new_markdown_cell(f"**Parameters of this run**\n\n{values}", id="parameters")
+        first = report.cells.index(tagged[0])
+        report.cells = [c for c in report.cells if all(c is not t for t in tagged)]
+        report.cells.insert(first, note)
+    exporter = HTMLExporter(exclude_input=True, exclude_input_prompt=True, exclude_output_prompt=True)
+    return exporter.from_notebook_node(report)[0]
+
+
 def declared_parameters(name: str, notebooks: Path = NOTEBOOKS) -> set[str]:
     """Names assigned in the ``parameters`` cell of ``notebooks/<name>.py``."""
     import ast
@@ -60,7 +87,6 @@ def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOO
     import nbformat
     import papermill
     from jupyter_client.kernelspec import NoSuchKernel
-    from nbconvert import HTMLExporter
 
     src = notebooks / f"{name}.py"
     declared = declared_parameters(name, notebooks)
@@ -90,8 +116,7 @@ def execute(name: str, parameters: dict | None = None, notebooks: Path = NOTEBOO
         nb = nbformat.read(executed, as_version=4)
         _strip_volatile(nb)
         nbformat.write(nb, executed)
-        html, _ = HTMLExporter().from_notebook_node(nb)
-        (staging / name / f"{name}.html").write_text(html, encoding="utf-8")
+        (staging / name / f"{name}.html").write_text(report_html(nb), encoding="utf-8")
         return _publish(staging / name, results / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -23,7 +23,7 @@ from depthcast.config import Params
 from depthcast.data.formats.nyu_v2 import read_nyu_labeled, read_nyu_splits
 from depthcast.errors import UserError
 from depthcast.losses.acontrario import lambdas
-from depthcast.metrics.gan import assign_bins, kmeans, ndb, nyu_depth_errors, patches
+from depthcast.metrics.gan import fit_bins, ndb, nyu_depth_errors, patches
 from depthcast.models.gan import to_gan
 from depthcast.models.pix2pix import ConditionalPatchD, depth_resnet_generator
 from depthcast.training import choose_device, seed_everything
@@ -83,14 +83,14 @@ def run(p: Params) -> dict:
     dataset = PairedDataset(to_gan(xtr), ytr, cfg.gan.jitter)
     # NDB bins from the training depth maps (normalised), fixed for every run
     train_patches = patches(ytr[:, 0].numpy(), c.ndb_patch)
-    centres = kmeans(train_patches, c.ndb_bins, seed=cfg.seed)
-    train_bins = assign_bins(train_patches, centres)
-    real_test_ndb = ndb(train_bins, assign_bins(patches((dte / c.max_depth).clamp(0, 1).numpy(), c.ndb_patch), centres),
+    bins = fit_bins(train_patches, c.ndb_bins, seed=cfg.seed)
+    train_bins = bins.predict(train_patches)
+    real_test_ndb = ndb(train_bins, bins.predict(patches((dte / c.max_depth).clamp(0, 1).numpy(), c.ndb_patch)),
                         c.ndb_bins)[1]
 
     def evaluate(m, step):
         pred = predict(m, xte, c.max_depth, device).numpy()
-        gen_bins = assign_bins(patches(np.clip(pred / c.max_depth, 0, 1), c.ndb_patch), centres)
+        gen_bins = bins.predict(patches(np.clip(pred / c.max_depth, 0, 1), c.ndb_patch))
         return {"ndb_k": ndb(train_bins, gen_bins, c.ndb_bins)[1]}
 
     result = {"models": {}, "real_test_ndb_k": real_test_ndb,

@@ -13,7 +13,7 @@ import torch.nn.functional as F
 
 from depthcast.config import Params
 from depthcast.data.formats.cityscapes import NUM_TRAIN_CLASSES
-from depthcast.metrics.gan import fid
+from depthcast.metrics.gan import frechet_distance
 from depthcast.metrics.segmentation import IGNORE_INDEX, confusion_matrix, scores
 from depthcast.models.gan import from_gan
 from depthcast.models.segmentation import DeepLabV3Plus, freeze
@@ -85,7 +85,8 @@ class Scorer:
         pred = batched(lambda x: self.seg(x).argmax(1), images01, self.device)
         out = scores(confusion_matrix(pred, self.val.labels, NUM_TRAIN_CLASSES))
         if with_fid:
-            out["fid"] = fid(batched(lambda x: seg_features(self.seg, x), images01, self.device).numpy(), self.real_feats)
+            out["fid"] = frechet_distance(self.real_feats,
+                                          batched(lambda x: seg_features(self.seg, x), images01, self.device).numpy())
         if per_image:
             out["per_image"] = [{"item": i, **scores(confusion_matrix(pr, lab, NUM_TRAIN_CLASSES))}
                                 for i, (pr, lab) in enumerate(zip(pred, self.val.labels))]

@@ -23,7 +23,7 @@ from torch.utils.data import Dataset
 from depthcast.config import Params
 from depthcast.data.formats.cifar10 import NUM_CLASSES, read_cifar10
 from depthcast.losses.acontrario import PAIRINGS, acontrario_labels, discriminator_loss, generator_adversarial_loss, lambdas
-from depthcast.metrics.gan import fid, inception_score
+from depthcast.metrics.gan import frechet_distance, kernel_distance, split_inception_score
 from depthcast.models.biggan import BigGanGenerator, Classifier, ProjectionDiscriminator
 from depthcast.models.gan import from_gan, to_gan
 from depthcast.training import WEIGHTS_NAME, choose_device, fit, seed_everything
@@ -137,11 +137,12 @@ def set_scores(clf: Classifier, images01: torch.Tensor, labels: torch.Tensor, re
     logits = batched(clf, images01, device, 64)
     probs = logits.softmax(1).numpy()
     correct = (logits.argmax(1) == labels).numpy().astype(int)
-    is_mean, is_std = inception_score(probs, splits=10)
+    is_mean, is_std = split_inception_score(logits.numpy(), splits=10)
     feats = batched(clf.features, images01, device, 64).numpy()
+    kid_mean, kid_std = kernel_distance(real_feats, feats)
     return {"accuracy": float(correct.mean()), "is_mean": is_mean, "is_std": is_std,
-            "fid": fid(feats, real_feats), "correct": correct, "predicted": logits.argmax(1).numpy(),
-            "probs": probs, "feats": feats}
+            "fid": frechet_distance(real_feats, feats), "kid_mean": kid_mean, "kid_std": kid_std,
+            "correct": correct, "predicted": logits.argmax(1).numpy(), "logits": logits.numpy(), "feats": feats}
 
 
 def set_level_intervals(base: dict, ac: dict, real_feats: np.ndarray, n_boot: int = 200, seed: int = 0) -> dict:
@@ -150,11 +151,11 @@ def set_level_intervals(base: dict, ac: dict, real_feats: np.ndarray, n_boot: in
     IS(a contrario) − IS(baseline), ``fid_improvement`` = FID(baseline) − FID(a contrario)
     (> 0: the a contrario model is better)."""
     rng = np.random.default_rng(seed)
-    n = len(base["probs"])
+    n = len(base["logits"])
 
     def deltas(idx):
-        is_b, is_a = inception_score(base["probs"][idx])[0], inception_score(ac["probs"][idx])[0]
-        return is_a - is_b, fid(base["feats"][idx], real_feats) - fid(ac["feats"][idx], real_feats)
+        is_b, is_a = split_inception_score(base["logits"][idx])[0], split_inception_score(ac["logits"][idx])[0]
+        return is_a - is_b, frechet_distance(real_feats, base["feats"][idx]) - frechet_distance(real_feats, ac["feats"][idx])
 
     observed = deltas(np.arange(n))
     boots = np.array([deltas(rng.integers(0, n, n)) for _ in range(n_boot)])
@@ -176,7 +177,8 @@ def run(p: Params) -> dict:
     real = set_scores(clf, x_test, y_test, real_feats, device)
     train_feats = batched(clf.features, x_train, device, 64).numpy()
     result = {"models": {}, "real_test": {"accuracy": real["accuracy"], "is_mean": real["is_mean"],
-                                          "is_std": real["is_std"], "fid_train_vs_test": fid(train_feats, real_feats)},
+                                          "is_std": real["is_std"], "fid_train_vs_test": frechet_distance(real_feats, train_feats),
+                                          "kid_train_vs_test": kernel_distance(real_feats, train_feats)[0]},
               "_meta": {"n_per_class": c.n_per_class, "steps": c.train.max_steps, "d_steps": c.d_steps,
                         "features": "classifier trained here on the real images (no Inception weights offline)"}}
     z, labels = fixed_latents(c.n_per_class, c.z_dim)
@@ -196,7 +198,7 @@ def run(p: Params) -> dict:
         s = set_scores(clf, imgs, labels, real_feats, device)
         write_csv(per_image_path(name), [{"item": i, "label": int(lab), "predicted": int(pr), "accuracy": int(ok)}
                                          for i, (lab, pr, ok) in enumerate(zip(labels, s["predicted"], s["correct"]))])
-        result["models"][strategy] = {k: v for k, v in s.items() if k not in ("correct", "predicted", "probs", "feats")}
+        result["models"][strategy] = {k: v for k, v in s.items() if k not in ("correct", "predicted", "logits", "feats")}
         samples[f"fake_{strategy}"] = to_uint8(imgs[keep])
         sets[strategy] = s
     result["comparison"] = set_level_intervals(sets["baseline"], sets["strategy1"], real_feats, seed=cfg.seed)
