@@ -8,11 +8,13 @@ import os
 import pickle
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from depthcast.config import DATASETS, DEFAULT_PARAMS, PRESETS, ConfigError, dump_params, load_params, preset
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.stage_times import record_from_dvc
 
 
 def _params(args) -> int:
@@ -427,7 +429,11 @@ def _bad_weights_file(err: BaseException) -> str | None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.fn(args)
+        start = time.perf_counter()
+        code = args.fn(args)
+        if not code:  # a stage that succeeded records its own wall time (stage_times.py)
+            record_from_dvc(time.perf_counter() - start)
+        return code
     except ConfigError as err:
         print(f"depthcast: bad parameters: {err}", file=sys.stderr)
         return 2

@@ -1,0 +1,67 @@
+"""Wall-clock minutes of every pipeline stage, recorded by the stage itself.
+
+When ``dvc repro`` runs a stage's ``python -m depthcast …`` command it sets ``DVC_STAGE`` (the
+stage's name, ``train_ch4_instance@A5`` for a ``foreach`` item) and ``DVC_ROOT``; the command line
+then times itself and, when it succeeds, merges ``{"minutes", "date"}`` under that name into
+``results/bench/stage_times_<group>.json`` (``group_of``: the chapter, ``data`` or ``reports``).
+A stage DVC finds up to date does not run, so its last measurement stays, with its date.
+
+The files are tracked by git, not by DVC: a run time inside a stage's outputs would change their
+hash at every run and make everything downstream stale.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import re
+from pathlib import Path
+
+from depthcast.io import atomic_write_text
+
+BENCH = Path("results/bench")
+# stages whose name names no chapter: the chapter that first uses them
+_GROUP_OF = {"reference_train_mean": "ch4", "reference_copy_last_scan": "ch5", "pretrain_encoder": "ch4"}
+
+
+def group_of(stage: str) -> str:
+    """``data`` for the dataset renders, the chapter a stage belongs to, else ``reports``."""
+    base = stage.split("@", 1)[0]
+    if base.startswith("prepare_"):
+        return "data"
+    if base in _GROUP_OF:
+        return _GROUP_OF[base]
+    chapter = re.search(r"ch[3-6]", base)
+    return chapter.group(0) if chapter else "reports"
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cpu_count": os.cpu_count()}
+
+
+def record(stage: str, seconds: float, bench: Path = BENCH, now: dt.datetime | None = None) -> Path:
+    """Merge one stage's run time into its group's file (atomically); returns the file."""
+    path = bench / f"stage_times_{group_of(stage)}.json"
+    entry = json.loads(path.read_text()) if path.is_file() else {"stages": {}}
+    entry["machine"] = machine()
+    now = now or dt.datetime.now(dt.timezone.utc)
+    entry["stages"][stage] = {"minutes": round(seconds / 60, 2), "date": now.strftime("%Y-%m-%d %H:%M")}
+    entry["total_minutes"] = round(sum(v["minutes"] for v in entry["stages"].values()), 1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(entry, indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def record_from_dvc(seconds: float) -> Path | None:
+    """``record`` for the stage ``dvc repro`` is running, if it is running one (else nothing)."""
+    stage = os.environ.get("DVC_STAGE")
+    if not stage:
+        return None
+    return record(stage, seconds, Path(os.environ.get("DVC_ROOT", ".")) / BENCH)
