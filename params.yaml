@@ -81,12 +81,10 @@ ch3_adapter:
   segmenter:
     encoder: resnet18
     encoder_width: 16
-    aspp_channels: 64
     aspp_rates:
     - 1
     - 2
     - 3
-    low_level_channels: 16
     decoder_channels: 64
     train:
       batch_size: 8
@@ -185,11 +183,10 @@ ch3:
   segmenter:
     encoder: resnet18
     encoder_width: 16
-    aspp_channels: 48
     aspp_rates:
     - 1
     - 2
-    low_level_channels: 16
+    - 3
     decoder_channels: 48
     output_stride: 8
     train:

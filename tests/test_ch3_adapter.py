@@ -228,8 +228,7 @@ def test_adapter_loss_known_values_and_no_gradient_to_the_target():
 # --------------------------------------------------------------------------------- segmentation
 
 def test_deeplab_output_and_frozen_model_passes_gradients_to_its_input():
-    m = DeepLabV3Plus(19, encoder="resnet18", encoder_width=8, aspp_channels=8, aspp_rates=(1, 2),
-                      low_level_channels=4, decoder_channels=8)
+    m = DeepLabV3Plus(19, encoder="resnet18", encoder_width=8, aspp_rates=(1, 2, 3), decoder_channels=8)
     x = torch.rand(2, 3, 64, 96, requires_grad=True)
     assert m(x).shape == (2, 19, 64, 96)
     freeze(m)
@@ -238,6 +237,19 @@ def test_deeplab_output_and_frozen_model_passes_gradients_to_its_input():
     assert x.grad is not None and x.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="timm ResNets only"):
         DeepLabV3Plus(19, encoder="efficientnet_b0", encoder_width=8)
+
+
+def test_deeplab_is_the_library_model_with_the_narrow_encoder_and_its_features():
+    import segmentation_models_pytorch as smp
+
+    m = DeepLabV3Plus(19, encoder="resnet18", encoder_width=8, aspp_rates=(1, 2, 3), decoder_channels=8, output_stride=8)
+    assert isinstance(m.net, smp.DeepLabV3Plus)
+    assert list(m.net.encoder.out_channels)[-4:] == [8, 16, 32, 64]   # stage widths w, 2w, 4w, 8w
+    x = torch.rand(2, 3, 32, 64)
+    assert m(x).shape == (2, 19, 32, 64) and m.pooled_features(x).shape == (2, 64)
+    assert m.net.encoder(x)[-1].shape[-2:] == (4, 8)                  # output stride 8: dilated, not strided
+    with pytest.raises(RuntimeError, match="divisible by 8"):
+        m(torch.rand(1, 3, 30, 64))
 
 
 # ------------------------------------------------------------------------------- training loop
@@ -272,8 +284,7 @@ def test_adapter_term_reaches_the_generator():
     cg = CycleGAN(ngf=4, ndf=4, n_blocks=1, d_layers=2, pool_size=0, pool_shape=(16, 16))
     A = Adapter(width=4, levels=2, n_blocks=1)
     nn.init.normal_(A.head.weight, 0, 0.1)  # a trained adapter is no longer the identity
-    M = freeze(DeepLabV3Plus(19, encoder="resnet18", encoder_width=8, aspp_channels=8, aspp_rates=(1,),
-                             low_level_channels=4, decoder_channels=8))
+    M = freeze(DeepLabV3Plus(19, encoder="resnet18", encoder_width=8, aspp_rates=(1, 2, 3), decoder_channels=8))
     day, night = torch.rand(2, 3, 32, 32), torch.rand(2, 3, 32, 32) * 0.3
     grads = {}
 

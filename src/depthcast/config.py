@@ -524,10 +524,8 @@ class Ch3SegmenterConfig(Section):
 
     encoder: str                       # timm backbone, from scratch (nothing is downloaded)
     encoder_width: NonNegativeInt      # ResNet stage widths w, 2w, 4w, 8w; 0 = the backbone's own
-    aspp_channels: PositiveInt
-    aspp_rates: Annotated[list[PositiveInt], Field(min_length=1)]   # atrous rates at output stride 16
-    low_level_channels: PositiveInt
-    decoder_channels: PositiveInt
+    aspp_rates: Annotated[list[PositiveInt], Field(min_length=3, max_length=3)]   # atrous rates at stride 16
+    decoder_channels: PositiveInt      # ASPP and decoder width (the library ties them)
     train: TrainConfig                 # on the day training traversal, cross-entropy, flips only
 
 
@@ -631,10 +629,8 @@ class Ch3SegmenterNetConfig(Section):
 
     encoder: str
     encoder_width: NonNegativeInt
-    aspp_channels: PositiveInt
-    aspp_rates: Annotated[list[PositiveInt], Field(min_length=1)]
-    low_level_channels: PositiveInt
-    decoder_channels: PositiveInt
+    aspp_rates: Annotated[list[PositiveInt], Field(min_length=3, max_length=3)]   # the library's ASPP: three
+    decoder_channels: PositiveInt      # ASPP and decoder width (the library ties them)
     output_stride: Literal[8, 16]
     train: TrainConfig
 
@@ -1049,8 +1045,8 @@ def _ch3_adapter(name: str) -> dict:
     # input's vs 0.7x; benchmarks/ch3_adapter_upsampling.py, where the mIoU cost is measured)
     UPSAMPLE = "resize_conv"
     if name == "smoke":
-        seg = dict(encoder="resnet18", encoder_width=8, aspp_channels=16, aspp_rates=[1, 2], low_level_channels=8,
-                   decoder_channels=16, train=train(2, 1e-3, 3, 3, 1))
+        seg = dict(encoder="resnet18", encoder_width=8, aspp_rates=[1, 2, 3], decoder_channels=16,
+                   train=train(2, 1e-3, 3, 3, 1))
         gan = dict(ngf=8, ndf=8, n_blocks=1, d_layers=2, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
                    pool_size=50, beta1=0.5, decay_from=0.5, train=train(2, 2e-4, 3, 3, 1))
         ada = dict(width=8, levels=2, n_blocks=1, upsample=UPSAMPLE, target="probabilities",
@@ -1059,8 +1055,8 @@ def _ch3_adapter(name: str) -> dict:
                     adapter=ada,
                     end_to_end=dict(lambda_adapter=1.0, train=train(2, 2e-4, 3, 3, 1)))
     if name == "cpu":
-        seg = dict(encoder="resnet18", encoder_width=16, aspp_channels=64, aspp_rates=[1, 2, 3], low_level_channels=16,
-                   decoder_channels=64, train=train(8, 1e-3, 300, 100, 10))
+        seg = dict(encoder="resnet18", encoder_width=16, aspp_rates=[1, 2, 3], decoder_channels=64,
+                   train=train(8, 1e-3, 300, 100, 10))
         gan = dict(ngf=16, ndf=16, n_blocks=3, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
                    pool_size=50, beta1=0.5, decay_from=0.5, train=train(4, 2e-4, 300, 100, 10))
         ada = dict(width=8, levels=3, n_blocks=2, upsample=UPSAMPLE, target="probabilities",
@@ -1070,8 +1066,8 @@ def _ch3_adapter(name: str) -> dict:
                     end_to_end=dict(lambda_adapter=1.0, train=train(4, 2e-4, 300, 100, 10)))
     # paper: DeepLabV3+ as published (ResNet-101, 256 channels, rates 6/12/18), CycleGAN as published
     # (ngf = ndf = 64, 9 blocks, 256² crops, batch 1, lr 2e-4 for 100 + 100 epochs of linear decay)
-    seg = dict(encoder="resnet101", encoder_width=0, aspp_channels=256, aspp_rates=[6, 12, 18], low_level_channels=48,
-               decoder_channels=256, train=train(8, 1e-4, 50_000, 5000, 100, 8, "auto", False))
+    seg = dict(encoder="resnet101", encoder_width=0, aspp_rates=[6, 12, 18], decoder_channels=256,
+               train=train(8, 1e-4, 50_000, 5000, 100, 8, "auto", False))
     gan = dict(ngf=64, ndf=64, n_blocks=9, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
                pool_size=50, beta1=0.5, decay_from=0.5, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
     ada = dict(width=32, levels=4, n_blocks=3, upsample=UPSAMPLE, target="probabilities",
@@ -1098,8 +1094,8 @@ def _ch3(name: str) -> dict:
                      seeds=n(2, 6), ngf=n(4, 8), ndf=n(4, 8), n_blocks=n(1, 2), d_layers=n(2, 3), l1=100.0,
                      gan_loss="bce", eval_every=n(2, 25), ndb_bins=n(4, 20), ndb_patch=n(16, 16),
                      train=train(2 if s else 8, 2e-4, n(3, 150), n(1, 10)))
-        seg = dict(encoder="resnet18", encoder_width=n(8, 16), aspp_channels=n(16, 48), aspp_rates=[1, 2],
-                   low_level_channels=n(8, 16), decoder_channels=n(16, 48), output_stride=8,
+        seg = dict(encoder="resnet18", encoder_width=n(8, 16), aspp_rates=[1, 2, 3], decoder_channels=n(16, 48),
+                   output_stride=8,
                    train=train(2 if s else 8, 1e-3, n(3, 300), n(1, 10)))
         l2i = dict(ngf=n(4, 16), ndf=n(4, 16), num_downs=5, d_layers=n(2, 3), l1=100.0, gan_loss="bce",
                    eval_every=n(2, 50), strategies=["strategy2", "strategy3"], lengths=[0.5, 1.0],
@@ -1118,8 +1114,8 @@ def _ch3(name: str) -> dict:
     depth = dict(height=256, width=256, max_depth=10.0, min_depth=1e-3, seeds=6, ngf=64, ndf=64, n_blocks=9,
                  d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000, ndb_bins=100, ndb_patch=64,
                  train=train(1, 2e-4, 200 * 795, 100, 8, "auto", False))
-    seg = dict(encoder="resnet101", encoder_width=0, aspp_channels=256, aspp_rates=[6, 12, 18], low_level_channels=48,
-               decoder_channels=256, output_stride=16, train=train(8, 1e-4, 50_000, 100, 8, "auto", False))
+    seg = dict(encoder="resnet101", encoder_width=0, aspp_rates=[6, 12, 18], decoder_channels=256, output_stride=16,
+               train=train(8, 1e-4, 50_000, 100, 8, "auto", False))
     l2i = dict(ngf=64, ndf=64, num_downs=8, d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000,
                strategies=["strategy2", "strategy3"], lengths=[0.1, 0.5, 1.0], optimal_steps=2975,
                optimal_lr=2e-4, train=train(1, 2e-4, 200 * 2975, 100, 8, "auto", False))

@@ -245,9 +245,9 @@ def render(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> str:
     times = stage_times(results / "bench")
     parts.append('<h2 id="times">Run time per stage</h2>')
     if times:
-        parts.append("<p>Wall-clock minutes measured by <code>benchmarks/stage_times.py</code> (stages run by "
-                     "<code>dvc repro</code>, one at a time, on the machine named in each file) and "
-                     "<code>benchmarks/smoke_pipeline.py</code>.</p>")
+        parts.append("<p>Wall-clock minutes each stage recorded the last time <code>dvc repro</code> ran it "
+                     "(<code>src/depthcast/stage_times.py</code>; the machine is named in each file), and the whole "
+                     "smoke pipeline timed by <code>benchmarks/smoke_pipeline.py</code>.</p>")
         parts.append("<table><tr><th>file</th><th>stage</th><th>minutes</th><th>measured (UTC)</th></tr>")
         for file, stage, minutes, date in times:
             parts.append(f'<tr><td><a href="{_href(Path("bench") / file)}">{_e(file)}</a></td><td>{_e(stage)}</td>'

@@ -232,8 +232,7 @@ class Aligned(Dataset):
 def build_segmenter(cfg: Ch3AdapterConfig) -> DeepLabV3Plus:
     s = cfg.segmenter
     return DeepLabV3Plus(NUM_TRAIN_CLASSES, encoder=s.encoder, encoder_width=s.encoder_width,
-                         aspp_channels=s.aspp_channels, aspp_rates=tuple(s.aspp_rates),
-                         low_level_channels=s.low_level_channels, decoder_channels=s.decoder_channels)
+                         aspp_rates=tuple(s.aspp_rates), decoder_channels=s.decoder_channels)
 
 
 def build_cyclegan(cfg: Ch3AdapterConfig) -> CycleGAN:

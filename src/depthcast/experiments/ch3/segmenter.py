@@ -27,8 +27,7 @@ SEG_DIR = RUNS / "segmenter"
 def build_segmenter(p: Params) -> DeepLabV3Plus:
     s = p.ch3.segmenter
     return DeepLabV3Plus(NUM_TRAIN_CLASSES, encoder=s.encoder, encoder_width=s.encoder_width,
-                         aspp_channels=s.aspp_channels, aspp_rates=tuple(s.aspp_rates),
-                         low_level_channels=s.low_level_channels, decoder_channels=s.decoder_channels,
+                         aspp_rates=tuple(s.aspp_rates), decoder_channels=s.decoder_channels,
                          output_stride=s.output_stride)
 
 
@@ -67,8 +66,7 @@ def frozen_segmenter(p: Params, device) -> DeepLabV3Plus:
 
 def seg_features(seg: DeepLabV3Plus, images01: torch.Tensor) -> torch.Tensor:
     """The segmenter's pooled deepest encoder features: the FID's feature space here."""
-    _, high = seg.encoder((images01 - seg.mean) / seg.std)
-    return high.mean(dim=(2, 3))
+    return seg.pooled_features(images01)
 
 
 class Scorer:
