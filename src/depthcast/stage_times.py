@@ -18,6 +18,7 @@ import os
 import re
 from pathlib import Path
 
+from depthcast.bench import machine
 from depthcast.io import atomic_write_text
 
 BENCH = Path("results/bench")
@@ -34,16 +35,6 @@ def group_of(stage: str) -> str:
         return _GROUP_OF[base]
     chapter = re.search(r"ch[3-6]", base)
     return chapter.group(0) if chapter else "reports"
-
-
-def machine() -> dict:
-    cpu = "unknown"
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"cpu": cpu, "cpu_count": os.cpu_count()}
 
 
 def record(stage: str, seconds: float, bench: Path = BENCH, now: dt.datetime | None = None) -> Path:
