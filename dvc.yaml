@@ -1853,12 +1853,11 @@ stages:
     cmd: python -m depthcast notebook ch3_adapter
     deps:
       - notebooks/ch3_adapter.py
-      - src/depthcast/claims
       - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/io.py
-      - src/depthcast/metrics/depth.py
       - src/depthcast/report
+      - results/claims.json
       - data/reference/ch3/tab_results_adaptation.csv
       - results/bench/ch3_adapter_upsampling.json
       - results/ch3/metrics/adapter.json
@@ -2179,15 +2178,14 @@ stages:
     cmd: python -m depthcast notebook ch3
     deps:
       - notebooks/ch3.py
-      - src/depthcast/claims
       - src/depthcast/data/formats/cifar10.py
       - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/io.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
-      - src/depthcast/metrics/depth.py
       - src/depthcast/report
+      - results/claims.json
       - data/reference/ch3/tab_Depth_stat.csv
       - data/reference/ch3/tab_high_resolution.csv
       - data/reference/ch3/tab_biggan_table.csv

@@ -29,6 +29,7 @@ params_path = "params.yaml"
 out_root = "results"
 results_root = "results"
 runs_root = "runs/ch3"
+claims_path = "results/claims.json"  # the ledger's verdicts, written by the claims stage
 
 # %%
 import json
@@ -39,8 +40,6 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from depthcast.claims import REGISTRY
-import depthcast.claims.ledger  # noqa: F401  (registers the ledger's claims)
 from depthcast.config import load_params
 from depthcast.data.formats.cifar10 import LABEL_NAMES
 from depthcast.data.formats.cityscapes import train_ids_to_color
@@ -70,10 +69,12 @@ def show(df, label, caption):
     display(Markdown(paths["md"].read_text()))
 
 
+LEDGER = json.loads(Path(claims_path).read_text())
+
+
 def claim(cid):
-    c = REGISTRY[cid]
-    v = c.evaluate(Path(results_root))
-    display(Markdown(f"**{cid} — {v.verdict}.** {c.statement}\n\nEvidence: {v.detail}"))
+    c = LEDGER[cid]
+    display(Markdown(f"**{cid} — {c['verdict']}.** {c['statement']}\n\nEvidence: {c['detail']}"))
 
 
 def curve(run, name):

@@ -40,6 +40,7 @@ out_root = "results"  # where tables and figures go (the runner stages them, the
 metrics_path = "results/ch3/metrics/adapter.json"
 samples_path = "results/ch3/samples/adapter.npz"
 results_root = "results"
+claims_path = "results/claims.json"  # the ledger's verdicts, written by the claims stage
 
 # %%
 import json
@@ -51,8 +52,6 @@ import pandas as pd
 from IPython.display import Markdown, display
 from matplotlib.patches import Patch
 
-from depthcast.claims import REGISTRY
-import depthcast.claims.ledger  # noqa: F401  (registers the ledger's claims)
 from depthcast.config import load_params
 from depthcast.data.formats.cityscapes import TRAIN_CLASS_NAMES, train_ids_to_color
 from depthcast.report.figures import apply_style, save_figure
@@ -141,9 +140,8 @@ display(Markdown(paths["md"].read_text()))
 # distribution of the per-frame differences:
 
 # %%
-c37 = REGISTRY["C3.7"]
-verdict = c37.evaluate(Path(results_root))
-display(Markdown(f"**C3.7 — {verdict.verdict}.** {c37.statement}\n\nEvidence: {verdict.detail}"))
+c37 = json.loads(Path(claims_path).read_text())["C3.7"]
+display(Markdown(f"**C3.7 — {c37['verdict']}.** {c37['statement']}\n\nEvidence: {c37['detail']}"))
 
 per_image = {(t, s, p): pd.read_csv(Path(results_root) / "ch3" / "per_image" /
                                     f"night_{s}{FILE_INFIX[t]}{'' if p == 'exact' else '_' + p}.csv").set_index("item")

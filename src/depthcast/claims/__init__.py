@@ -1,5 +1,9 @@
-"""The claims ledger (DESIGN §7): each thesis claim tested on measured result files."""
+"""The claims ledger (DESIGN §7): each thesis claim tested on measured result files.
 
-from depthcast.claims.registry import REGISTRY, Claim, ClaimResult, evaluate_all
+Importing the package registers every claim (``ledger``) into ``REGISTRY``.
+"""
+
+from depthcast.claims.ledger import evaluate_all
+from depthcast.claims.registry import REGISTRY, Claim, ClaimResult
 
 __all__ = ["REGISTRY", "Claim", "ClaimResult", "evaluate_all"]

@@ -7,6 +7,7 @@ contract with the chapters' evaluation stages (see :mod:`depthcast.claims.eviden
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from depthcast.claims.evidence import (
     share_of_items,
     subset_gap,
 )
-from depthcast.claims.registry import ClaimResult, claim
+from depthcast.claims.registry import REGISTRY, ClaimResult, claim
 
 DEPTH = ["abs_rel", "rmse", "rmse_log"]
 
@@ -333,3 +334,19 @@ def _c6_4(root: Path) -> ClaimResult:
 def _c6_5(root: Path) -> ClaimResult:
     return _if_the_scene_is_learned(
         root, paired_improvement(root, per_image("ch6", "e1_unshared/t5"), per_image("ch6", "ours/t5"), ["abs_rel"]))
+
+
+def evaluate_all(results_root: str | Path = "results") -> dict[str, dict]:
+    """Every claim of the ledger, evaluated: JSON-ready dicts keyed by claim id."""
+    root = Path(results_root)
+    out = {}
+    for cid in sorted(REGISTRY, key=_claim_order):
+        c = REGISTRY[cid]
+        res = c.evaluate(root)
+        out[cid] = {"chapter": c.chapter, "statement": c.statement, **asdict(res)}
+    return out
+
+
+def _claim_order(cid: str) -> tuple[int, int]:
+    major, minor = cid.removeprefix("C").split(".")
+    return int(major), int(minor)

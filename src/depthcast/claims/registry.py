@@ -1,8 +1,12 @@
-"""Claim registry: a claim is a function over result files returning a :class:`ClaimResult`."""
+"""Claim registry: a claim is a function over result files returning a :class:`ClaimResult`.
+
+A leaf module: the ledger (``ledger.py``) registers the thesis's claims into ``REGISTRY`` and
+evaluates them; nothing here imports it back.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
 
@@ -39,21 +43,3 @@ def claim(id: str, chapter: str, statement: str):
         return fn
 
     return register
-
-
-def evaluate_all(results_root: str | Path = "results") -> dict[str, dict]:
-    """Every registered claim's result, as JSON-ready dicts keyed by claim id."""
-    from depthcast.claims import ledger  # noqa: F401  (registers the thesis's claims)
-
-    root = Path(results_root)
-    out = {}
-    for cid in sorted(REGISTRY, key=_claim_order):
-        c = REGISTRY[cid]
-        res = c.evaluate(root)
-        out[cid] = {"chapter": c.chapter, "statement": c.statement, **asdict(res)}
-    return out
-
-
-def _claim_order(cid: str) -> tuple[int, int]:
-    major, minor = cid.removeprefix("C").split(".")
-    return int(major), int(minor)
