@@ -190,6 +190,9 @@ stages:
       - results/ch3/per_image/label2image_acontrario.csv
       - results/ch3/per_image/single_label_baseline.csv
       - results/ch3/per_image/single_label_acontrario.csv
+      - results/ch3/metrics/conditionality.json
+      - results/ch3/metrics/label2image.json
+      - results/ch3/metrics/high_resolution.json
       - results/ch3/metrics/single_label.json
       - results/ch3/per_image/image2label_baseline.csv
       - results/ch3/per_image/image2label_acontrario.csv

@@ -164,7 +164,7 @@ for model in ("baseline", "strategy1"):
                          "images preferring own condition (%)": 100 * entry[which]["separation"]["paired_preference"],
                          **{f"{NAMES[p]} judged real (%)": 100 * s[p]["patches_judged_real"] for p in PAIRINGS}})
 table = with_sources(pd.DataFrame(rows), load_reference("ch3", "fig:dist"))
-show(table.fillna(""), "tab:ch3_conditionality",
+show(table.astype(object).fillna(""), "tab:ch3_conditionality",
      "Share of validation patches judged real by the trained and the optimal D, per pairing")
 claim("C3.1")
 

@@ -1,5 +1,8 @@
 """Bootstrap helper on data with known answers, and claim verdicts on constructed result files."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -105,6 +108,21 @@ def test_ledger_without_results_is_all_not_measured(tmp_path):
     for cid, c in ledger.items():
         assert c["verdict"] == "not measured yet", cid
         assert c["effect"] is None and c["interval"] is None and c["files"], cid
+
+
+def test_the_claims_stage_depends_on_every_file_the_ledger_reads(tmp_path):
+    """A result file the ledger reads but dvc.yaml does not list lets `dvc repro` run the claims
+    stage before (or without) the stage that writes it."""
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    deps = [d for d in yaml.safe_load((root / "dvc.yaml").read_text())["stages"]["claims"]["deps"]
+            if d.startswith("results/")]
+    committed = json.loads((root / "results/claims.json").read_text())
+    read = {f for c in [*evaluate_all(tmp_path).values(), *committed.values()] for f in c["files"]}
+    uncovered = sorted(f for f in read if not any(f"results/{f}" == d or f"results/{f}".startswith(d.rstrip("/") + "/")
+                                                  for d in deps))
+    assert len(read) > 40 and uncovered == []
 
 
 def test_a_measured_claim_gets_a_real_verdict(tmp_path):

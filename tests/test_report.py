@@ -23,6 +23,10 @@ table.parent.mkdir(parents=True)
 table.write_text("a\\n1\\n")
 
 # %%
+import sys
+print("a warning for the log", file=sys.stderr)
+
+# %%
 assert value == 1, "value must be 1\\nsecond line"
 print("ran with", value)
 """
@@ -40,12 +44,13 @@ def test_notebook_publishes_all_or_nothing(tmp_path):
     html = (res / "demo/demo.html").read_text()
     assert "ran with 1" in html and "import pathlib" not in html and "print(" not in html
     assert html.count("Parameters of this run") == 1 and "<code>value = 1</code>" in html and "value = 0" not in html
-    assert "out_root" not in html
-    assert "import pathlib" in (res / "demo/demo.ipynb").read_text()   # the notebook keeps its code
+    assert "out_root" not in html and "a warning for the log" not in html
+    ipynb = (res / "demo/demo.ipynb").read_text()
+    assert "import pathlib" in ipynb and "a warning for the log" in ipynb   # the notebook keeps code and log
     assert (res / "demo/tables/tab_demo.csv").read_text() == "a\n1\n"
     assert sorted(p.name for p in res.iterdir()) == ["demo"]  # no staging left behind
     shutil.rmtree(res)
-    with pytest.raises(NotebookError, match="cell 4 raised AssertionError: value must be 1$"):
+    with pytest.raises(NotebookError, match="cell 5 raised AssertionError: value must be 1$"):
         execute("demo", {"value": 2}, notebooks=tmp_path / "nb", results=res)
     assert list(res.iterdir()) == []  # the table written before the failing cell was not published
 

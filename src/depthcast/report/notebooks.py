@@ -38,8 +38,9 @@ PARAMETER_TAGS = ("parameters", "injected-parameters")  # the notebook's default
 
 
 def report_html(nb) -> str:
-    """The reader's HTML of an executed notebook: no code inputs or prompts, and the parameters
-    cell with papermill's injected copy replaced by one note of the values the run used."""
+    """The reader's HTML of an executed notebook: no code inputs or prompts, no stderr streams
+    (warnings name temporary paths that change every run; the ``.ipynb`` keeps them), and the
+    parameters cell with papermill's injected copy replaced by one note of the values the run used."""
     import copy
 
     import nbformat
@@ -55,6 +56,9 @@ def report_html(nb) -> str:
         first = report.cells.index(tagged[0])
         report.cells = [c for c in report.cells if all(c is not t for t in tagged)]
         report.cells.insert(first, note)
+    for cell in report.cells:
+        if cell.cell_type == "code":
+            cell.outputs = [o for o in cell.outputs if not (o.output_type == "stream" and o.name == "stderr")]
     exporter = HTMLExporter(exclude_input=True, exclude_input_prompt=True, exclude_output_prompt=True)
     return exporter.from_notebook_node(report)[0]
 
