@@ -370,17 +370,17 @@ plt.show()
 # BigGAN-style class-conditional GAN (conditional batch norm, projection discriminator, hinge
 # loss) on the CIFAR-10 stand-in. A classifier trained here on the real images gives the
 # accuracy on generated images of each class, the IS (10 splits) and, with its features, the FID
-# and the KID (×100; not in the thesis's table, the field reports it beside FID) against the real
+# and the KID (not in the thesis's table; the field reports it beside FID) against the real
 # test images. The last row scores the real test images themselves.
 
 # %%
 sl = metrics("single_label")
 rows = [{"Method": "BigGAN" if s == "baseline" else "a contrario BigGAN",
          "IS score": f"{m['is_mean']:.3f} ± {m['is_std']:.3f}", "FID score": m["fid"],
-         "KID ×100": 100 * m["kid_mean"], "Acc": 100 * m["accuracy"]}
+         "KID": m["kid_mean"], "Acc": 100 * m["accuracy"]}
         for s, m in sl["models"].items()]
 rows.append({"Method": "real test images", "IS score": f"{sl['real_test']['is_mean']:.3f} ± {sl['real_test']['is_std']:.3f}",
-             "FID score": sl["real_test"]["fid_train_vs_test"], "KID ×100": 100 * sl["real_test"]["kid_train_vs_test"],
+             "FID score": sl["real_test"]["fid_train_vs_test"], "KID": sl["real_test"]["kid_train_vs_test"],
              "Acc": 100 * sl["real_test"]["accuracy"]})
 show(with_sources(pd.DataFrame(rows), load_reference("ch3", "tab:biggan_table")), "tab:biggan_table",
      f"Class-conditional generation, {sl['_meta']['n_per_class']} images per class (measured IS/FID/KID/Acc: "
