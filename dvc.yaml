@@ -259,7 +259,9 @@ stages:
       - results/ch5/ch5.html
       - results/ch6/ch6.html
       - results/claims/claims.html
-      - results/bench
+      # the stage-time records (results/bench/stage_times_*.json) are read but not a dependency:
+      # every stage rewrites them, this one included, so they would keep the page stale forever
+      - results/bench/smoke_pipeline.json
     outs:
       - results/index.html:
           cache: false

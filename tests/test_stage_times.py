@@ -51,3 +51,16 @@ def test_a_command_run_by_dvc_records_its_time_and_a_failed_one_does_not(tmp_pat
     subprocess.run([sys.executable, "-m", "depthcast", "validate", "--params", str(root / "params.yaml")],
                    cwd=tmp_path, env=outside, check=True, capture_output=True)
     assert sorted(p.name for p in (tmp_path / "results/bench").iterdir()) == ["stage_times_ch6.json"]
+
+
+def test_no_stage_depends_on_the_records_stages_write():
+    """Every stage rewrites its group's record, so a stage depending on one (or on results/bench
+    as a whole) would be stale after each `dvc repro`."""
+    import yaml
+
+    stages = yaml.safe_load((Path(__file__).resolve().parents[1] / "dvc.yaml").read_text())["stages"]
+    offending = [(name, dep) for name, stage in stages.items()
+                 for dep in (stage.get("do", stage).get("deps") or [])
+                 if isinstance(dep, str) and (dep.rstrip("/") in ("results", "results/bench")
+                                              or dep.startswith("results/bench/stage_times"))]
+    assert stages and offending == []

@@ -5,7 +5,8 @@ It is rendered from what the pipeline wrote, never typed: the claims ledger
 the notebook section that shows it; then every notebook's tables and figures, under their
 labels (``fig_qualitative_2.png`` is ``fig:qualitative_2``; labels the thesis itself carries,
 listed in ``data/reference/thesis_labels.txt``, are marked as such); then the measured run time
-of each stage (``results/bench/stage_times_*.json``, ``results/bench/smoke_pipeline.json``).
+of each stage (``results/bench/stage_times_*.json``, as they are when the page is rendered: every
+stage rewrites them, so they are not the stage's dependency; ``results/bench/smoke_pipeline.json``).
 
 Every link is relative, so the page works from a clone, a zip or a web server alike. A small
 script counts the figures that failed to load and says so on the page (the browser test reads
