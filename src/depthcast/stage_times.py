@@ -18,10 +18,10 @@ import os
 import re
 from pathlib import Path
 
+from depthcast.bench import OUT as BENCH
 from depthcast.bench import machine
-from depthcast.io import atomic_write_text
+from depthcast.io import atomic_write_json
 
-BENCH = Path("results/bench")
 # stages whose name names no chapter: the chapter that first uses them
 _GROUP_OF = {"reference_train_mean": "ch4", "reference_copy_last_scan": "ch5", "pretrain_encoder": "ch4"}
 
@@ -45,9 +45,7 @@ def record(stage: str, seconds: float, bench: Path = BENCH, now: dt.datetime | N
     now = now or dt.datetime.now(dt.timezone.utc)
     entry["stages"][stage] = {"minutes": round(seconds / 60, 2), "date": now.strftime("%Y-%m-%d %H:%M")}
     entry["total_minutes"] = round(sum(v["minutes"] for v in entry["stages"].values()), 1)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(entry, indent=1, sort_keys=True) + "\n")
-    return path
+    return atomic_write_json(path, entry, indent=1, sort_keys=True)
 
 
 def record_from_dvc(seconds: float) -> Path | None:

@@ -135,14 +135,14 @@ def generate(G: nn.Module, z: torch.Tensor, labels: torch.Tensor, device) -> tor
 
 def set_scores(clf: Classifier, images01: torch.Tensor, labels: torch.Tensor, real_feats: np.ndarray, device) -> dict:
     logits = batched(clf, images01, device, 64)
-    probs = logits.softmax(1).numpy()
-    correct = (logits.argmax(1) == labels).numpy().astype(int)
+    predicted = logits.argmax(1)
+    correct = (predicted == labels).numpy().astype(int)
     is_mean, is_std = split_inception_score(logits.numpy(), splits=10)
     feats = batched(clf.features, images01, device, 64).numpy()
     kid_mean, kid_std = kernel_distance(real_feats, feats)
     return {"accuracy": float(correct.mean()), "is_mean": is_mean, "is_std": is_std,
             "fid": frechet_distance(real_feats, feats), "kid_mean": kid_mean, "kid_std": kid_std,
-            "correct": correct, "predicted": logits.argmax(1).numpy(), "logits": logits.numpy(), "feats": feats}
+            "correct": correct, "predicted": predicted.numpy(), "logits": logits.numpy(), "feats": feats}
 
 
 def set_level_intervals(base: dict, ac: dict, real_feats: np.ndarray, n_boot: int = 200, seed: int = 0) -> dict:
