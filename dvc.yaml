@@ -8,6 +8,8 @@ stages:
   # Data: each stage renders its synthetic stand-in into data/synth/NAME (DVC-cached), or, when
   # data.NAME_root points elsewhere, checks the real dataset there and leaves only a manifest.
   # A real dataset is read in place and is not tracked by DVC (add it as a dep if you want that).
+  # The outputs persist: DVC would delete them before the command runs, and prepare itself
+  # refuses to empty a folder that holds a user's files (data/prepare.py).
   prepare_kitti:
     cmd: python -m depthcast prepare kitti
     deps:
@@ -21,7 +23,8 @@ stages:
       - synth.seed
       - synth.kitti
     outs:
-      - data/synth/kitti
+      - data/synth/kitti:
+          persist: true
 
   prepare_kitti_odometry:
     cmd: python -m depthcast prepare kitti_odometry
@@ -36,7 +39,8 @@ stages:
       - synth.seed
       - synth.kitti_odometry
     outs:
-      - data/synth/kitti_odometry
+      - data/synth/kitti_odometry:
+          persist: true
 
   prepare_cityscapes:
     cmd: python -m depthcast prepare cityscapes
@@ -51,7 +55,8 @@ stages:
       - synth.seed
       - synth.cityscapes
     outs:
-      - data/synth/cityscapes
+      - data/synth/cityscapes:
+          persist: true
 
   prepare_nyu_v2:
     cmd: python -m depthcast prepare nyu_v2
@@ -66,7 +71,8 @@ stages:
       - synth.seed
       - synth.nyu_v2
     outs:
-      - data/synth/nyu_v2
+      - data/synth/nyu_v2:
+          persist: true
 
   prepare_cifar10:
     cmd: python -m depthcast prepare cifar10
@@ -81,7 +87,8 @@ stages:
       - synth.seed
       - synth.cifar10
     outs:
-      - data/synth/cifar10
+      - data/synth/cifar10:
+          persist: true
 
   prepare_robotcar:
     cmd: python -m depthcast prepare robotcar
@@ -96,7 +103,8 @@ stages:
       - synth.seed
       - synth.robotcar
     outs:
-      - data/synth/robotcar
+      - data/synth/robotcar:
+          persist: true
 
   notebook_data:
     cmd: python -m depthcast notebook data

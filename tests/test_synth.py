@@ -285,9 +285,65 @@ def _empty_split(root):
     return p
 
 
+def _edit_calib(root: Path, name: str, key: str, values: str) -> Path:
+    p = next(root.glob(f"*/{name}"))
+    lines = [f"{key}: {values}" if line.startswith(f"{key}:") else line for line in p.read_text().splitlines()]
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def _nan_projection(root):
+    return _edit_calib(root, "calib_cam_to_cam.txt", "P_rect_02", "nan 0 10 0 0 20 5 0 0 0 1 0")
+
+
+def _zero_projection(root):
+    return _edit_calib(root, "calib_cam_to_cam.txt", "P_rect_02", " ".join(["0"] * 12))
+
+
+def _inf_velodyne_offset(root):
+    return _edit_calib(root, "calib_velo_to_cam.txt", "T", "0 inf 0")
+
+
+def _zero_velodyne_rotation(root):
+    return _edit_calib(root, "calib_velo_to_cam.txt", "R", " ".join(["0"] * 9))
+
+
+def _write_scan(root, points):
+    drive, f = _first_test(root)
+    return kitti_raw.write_velodyne(kitti_raw.velodyne_path(drive, f), points)
+
+
+def _empty_scan(root):
+    return _write_scan(root, np.zeros((0, 4), np.float32))
+
+
+def _nan_scan(root):
+    return _write_scan(root, np.full((100, 4), np.nan, np.float32))
+
+
+def _scan_behind_the_car(root):
+    return _write_scan(root, np.array([[-5.0, 0.0, 0.0, 1.0]] * 10, np.float32))
+
+
+def _test_image_of_another_size(root):
+    import cv2
+    drive, f = _first_test(root)
+    p = kitti_raw.image_path(drive, f, 2)
+    cv2.imwrite(str(p), np.zeros((H // 2, WD, 3), np.uint8))
+    return p
+
+
 @pytest.mark.parametrize("breakage, expect", [
     (_truncate_bin, ".bin"), (_corrupt_png, ".png"), (_drop_calib, "calib_velo_to_cam.txt"),
     (_bad_split_line, "test_files.txt"), (_missing_neighbour, "neighbour"), (_empty_split, "empty"),
+    (_nan_projection, "P_rect_02 is not a rectified projection"),
+    (_zero_projection, "P_rect_02 is not a rectified projection"),
+    (_inf_velodyne_offset, "velodyne to camera T is not finite"),
+    (_zero_velodyne_rotation, "velodyne to camera R is not a rotation"),
+    (_empty_scan, "no LiDAR point lands in the image (0 points"),
+    (_nan_scan, "no LiDAR point lands in the image (100 points, 0 finite)"),
+    (_scan_behind_the_car, "no LiDAR point lands in the image (10 points, 10 finite)"),
+    (_test_image_of_another_size, f"image is {WD}x{H // 2}, but S_rect_02"),
 ])
 def test_real_kitti_problems_stop_with_the_file_named(tmp_path, tiny_kitti, breakage, expect):
     root = tmp_path / "real_kitti"
@@ -309,6 +365,28 @@ def test_real_kitti_missing_folder_and_intact_copy(tmp_path, tiny_kitti):
     manifest = yaml.safe_load((tmp_path / "data/synth/kitti/MANIFEST.json").read_text())
     assert manifest["source"] == "real" and manifest["summary"]["test_frames"] == 3
     assert sorted(p.name for p in (tmp_path / "data/synth/kitti").iterdir()) == ["MANIFEST.json"]
+
+
+def test_a_real_dataset_inside_the_stage_folder_is_refused_and_left_alone(tmp_path, tiny_kitti):
+    root = tmp_path / "data/synth/kitti/mykitti"
+    shutil.copytree(tiny_kitti, root)
+    before = _digests(root)
+    proc = _run_prepare_real(tmp_path, Path("data/synth/kitti/mykitti"))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr  # 2: bad parameters
+    assert "data.kitti_root" in lines[0] and "is inside data/synth/kitti" in lines[0]
+    assert _digests(root) == before
+
+
+def test_a_synthetic_render_does_not_empty_a_folder_of_someone_elses_files(tmp_path):
+    out = tmp_path / "data/synth/kitti"
+    out.mkdir(parents=True)
+    (out / "my_notes.txt").write_text("not a render")
+    proc = _run_prepare_real(tmp_path, Path("data/synth/kitti"))  # the default root: render there
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "holds files but no MANIFEST.json" in lines[0]
+    assert (out / "my_notes.txt").read_text() == "not a render"
 
 
 def test_real_odometry_is_checked_in_place(tmp_path):
