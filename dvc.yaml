@@ -798,6 +798,27 @@ stages:
         - results/ch4/diagnosis/${item}.csv:
             cache: false
 
+  intervals_ch4:
+    # every bootstrap interval the notebook shows (evaluation/intervals.py); the notebook only renders
+    cmd: python -m depthcast intervals ch4
+    deps:
+      - src/depthcast/claims
+      - src/depthcast/evaluation/intervals.py
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - results/ch4/per_image/A2.csv
+      - results/ch4/per_image/A3.csv
+      - results/ch4/per_image/A4.csv
+      - results/ch4/per_image/A5.csv
+      - results/ch4/per_image/A6.csv
+      - results/ch4/per_image/monodepth2.csv
+      - results/ch4/per_image/ours.csv
+      - results/ch4/per_image/insta_dm.csv
+      - results/ch4/per_image/manydepth.csv
+    outs:
+      - results/ch4/intervals.csv:
+          cache: false
+
   notebook_ch4:
     cmd: python -m depthcast notebook ch4
     deps:
@@ -814,6 +835,7 @@ stages:
       - src/depthcast/depthkit/instances.py
       - src/depthcast/depthkit/manydepth.py
       - src/depthcast/depthkit/validation.py
+      - src/depthcast/evaluation/intervals.py
       - src/depthcast/experiments/ch4_instance.py
       - src/depthcast/experiments/ch4_masks.py
       - src/depthcast/experiments/ch4_segmenter.py
@@ -852,15 +874,7 @@ stages:
       - results/ch4/metrics/A5.json
       - results/ch4/metrics/A6.json
       - results/ch4/metrics/A7.json
-      - results/ch4/per_image/monodepth2.csv
-      - results/ch4/per_image/ours.csv
-      - results/ch4/per_image/insta_dm.csv
-      - results/ch4/per_image/manydepth.csv
-      - results/ch4/per_image/A2.csv
-      - results/ch4/per_image/A3.csv
-      - results/ch4/per_image/A4.csv
-      - results/ch4/per_image/A5.csv
-      - results/ch4/per_image/A6.csv
+      - results/ch4/intervals.csv
       - results/ch4/samples/monodepth2.npz
       - results/ch4/samples/manydepth.npz
       - results/ch4/samples/insta_dm.npz
@@ -1322,6 +1336,34 @@ stages:
       - results/ch5/samples/forecast_monodepth2_500ms_at_t.npz:
           cache: false
 
+  intervals_ch5:
+    # every bootstrap interval the notebook shows (evaluation/intervals.py); the notebook only renders
+    cmd: python -m depthcast intervals ch5
+    deps:
+      - src/depthcast/claims
+      - src/depthcast/evaluation/intervals.py
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - results/ch5/per_image/ours_500ms.csv
+      - results/ch5/per_image/forecast_monodepth2_500ms.csv
+      - results/ch5/per_image/copy_last_500ms.csv
+      - results/ch5/per_image/train_mean_500ms.csv
+      - results/ch5/per_image/depth_t_500ms.csv
+      - results/ch5/per_image/ours_1s.csv
+      - results/ch5/per_image/forecast_monodepth2_1s.csv
+      - results/ch5/per_image/copy_last_1s.csv
+      - results/ch5/per_image/train_mean_1s.csv
+      - results/ch5/per_image/depth_t_1s.csv
+      - results/ch5/per_image/still_context_ours_500ms.csv
+      - results/ch5/per_image/still_context_forecast_monodepth2_500ms.csv
+      - results/ch5/per_image/ablation_a.csv
+      - results/ch5/per_image/ablation_b.csv
+      - results/ch5/per_image/ablation_c.csv
+      - results/ch5/per_image/ablation_d.csv
+    outs:
+      - results/ch5/intervals.csv:
+          cache: false
+
   notebook_ch5:
     cmd: python -m depthcast notebook ch5
     deps:
@@ -1331,6 +1373,7 @@ stages:
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
       - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/evaluation/intervals.py
       - src/depthcast/geometry
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
@@ -1351,20 +1394,7 @@ stages:
       - results/ch5/metrics/ablation_b.json
       - results/ch5/metrics/ablation_c.json
       - results/ch5/metrics/ablation_d.json
-      - results/ch5/per_image/ours_500ms.csv
-      - results/ch5/per_image/ours_1s.csv
-      - results/ch5/per_image/forecast_monodepth2_500ms.csv
-      - results/ch5/per_image/forecast_monodepth2_1s.csv
-      - results/ch5/per_image/copy_last_500ms.csv
-      - results/ch5/per_image/copy_last_1s.csv
-      - results/ch5/per_image/train_mean_500ms.csv
-      - results/ch5/per_image/train_mean_1s.csv
-      - results/ch5/per_image/depth_t_500ms.csv
-      - results/ch5/per_image/depth_t_1s.csv
-      - results/ch5/per_image/ablation_a.csv
-      - results/ch5/per_image/ablation_b.csv
-      - results/ch5/per_image/ablation_c.csv
-      - results/ch5/per_image/ablation_d.csv
+      - results/ch5/intervals.csv
       - results/ch5/samples/ours_500ms.npz
       - results/ch5/samples/forecast_monodepth2_500ms.npz
       - results/ch5/pose/ours.json
@@ -1374,8 +1404,6 @@ stages:
       - results/ch5/diagnosis/forecast_monodepth2_500ms.json
       - results/ch5/metrics/still_context_ours_500ms.json
       - results/ch5/metrics/still_context_forecast_monodepth2_500ms.json
-      - results/ch5/per_image/still_context_ours_500ms.csv
-      - results/ch5/per_image/still_context_forecast_monodepth2_500ms.csv
       - results/ch5/metrics/ours_500ms_at_t.json
       - results/ch5/metrics/forecast_monodepth2_500ms_at_t.json
       - results/ch4/metrics/monodepth2.json   # the non-forecasting rows of tab:distance_filtred
@@ -1618,11 +1646,33 @@ stages:
       - results/ch6/per_image/generalisation:
           cache: false
 
+  intervals_ch6:
+    # every bootstrap interval the notebook shows (evaluation/intervals.py); the notebook only renders
+    cmd: python -m depthcast intervals ch6
+    deps:
+      - src/depthcast/claims
+      - src/depthcast/evaluation/intervals.py
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - results/ch6/per_image
+      - results/ch6/metrics/generalisation
+      - results/ch5/per_image/ours_500ms.csv
+      - results/ch5/per_image/forecast_monodepth2_500ms.csv
+      - results/ch4/per_image/manydepth.csv
+      - results/ch4/per_image/ours.csv
+    params:
+      - ch6.generalisation.variants
+    outs:
+      - results/ch6/intervals.csv:
+          cache: false
+
   notebook_ch6:
     cmd: python -m depthcast notebook ch6
     deps:
       - notebooks/ch6.py
       - src/depthcast/claims
+      - src/depthcast/evaluation/intervals.py
+      - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
       - data/reference/ch6
@@ -1631,13 +1681,10 @@ stages:
       - results/ch6/samples
       - results/ch5/metrics/ours_500ms.json               # tab:results-1's t+5 rows beside ours
       - results/ch5/metrics/forecast_monodepth2_500ms.json
-      - results/ch5/per_image/ours_500ms.csv
-      - results/ch5/per_image/forecast_monodepth2_500ms.csv
+      - results/ch6/intervals.csv
       - results/ch5/samples/ours_500ms.npz
       - results/ch4/metrics/manydepth.json                # tab:stdepth_staticVSdynamic's chapter-4 rows
       - results/ch4/metrics/ours.json
-      - results/ch4/per_image/manydepth.csv
-      - results/ch4/per_image/ours.csv
       - runs/ch6                                          # training times
     params:
       - data.height

@@ -30,6 +30,7 @@
 #
 # Everything is read from result files under `results_root` (default `results/`):
 # `ch4/metrics/*.json`, `ch4/per_image/*.csv`, `ch4/samples/*.npz` (stages `evaluate_ch4_*`),
+# `ch4/intervals.csv` (stage `intervals_ch4`: the bootstrap intervals shown),
 # `ch4/object_poses/*` (stage `object_poses_ch4`), `ch4/diagnosis/*` (stage `diagnose_ch4`),
 # `ch4/segmenter/mask_quality.json` (stage
 # `train_ch4_segmenter`), and the benchmarks under `bench/` (run by hand; each may be missing).
@@ -51,8 +52,9 @@ import pandas as pd
 from IPython.display import HTML, Markdown, display
 from matplotlib.colors import LogNorm
 
-from depthcast.claims.bootstrap import bootstrap_mean
 from depthcast.config import load_params
+from depthcast.evaluation.intervals import FILE as INTERVALS_FILE
+from depthcast.evaluation.intervals import Comparison, Intervals, Sample
 from depthcast.metrics.depth import METRICS
 from depthcast.report.figures import apply_style, save_figure
 from depthcast.report.tables import (MEASURED, SOURCE, THESIS, label_to_name, load_reference, with_sources,
@@ -285,31 +287,24 @@ table(pd.DataFrame(abl_rows).rename(columns=LABELS), "tab:ablations",
 # by the claims stage (`python -m depthcast claims` → `results/claims.json`, notebook `claims`);
 # "dynamic" is the renderer's moving objects. Shown here: the
 # per-image paired differences those claims rest on, with 95 % bootstrap intervals over the test
-# images (difference = first − second; negative = the first has the lower error).
+# images (difference = first − second; negative = the first has the lower error), as the stage
+# `intervals_ch4` computed them (`ch4/intervals.csv`).
 
 # %%
-per_image: dict[str, pd.DataFrame] = {}
-
-
-def image_values(name: str, subset: str, metric: str) -> pd.Series:
-    if name not in per_image:
-        per_image[name] = pd.read_csv(result(f"{CHAPTER}/per_image/{name}.csv"))
-    df = per_image[name]
-    return df[df["subset"] == subset].set_index("item")[metric]
+INTERVALS = Intervals(result(f"{CHAPTER}/{INTERVALS_FILE}"))  # stage intervals_ch4
 
 
 def paired_row(claim: str, first: str, second: str, subset: str, metric: str,
                first_subset: str | None = None, thesis: float = np.nan) -> dict:
     """``first`` minus ``second`` per image (same model when ``first_subset`` differs from ``subset``)."""
-    a = image_values(first, first_subset or subset, metric)
-    b = image_values(second, subset, metric)
-    d = (a - b).dropna()  # aligned on the image ids; images without points of a subset drop out
-    iv = bootstrap_mean(d.to_numpy()) if len(d) else None
+    c = Comparison("difference", Sample(CHAPTER, first, first_subset or subset, metric),
+                   Sample(CHAPTER, second, subset, metric))
+    iv = INTERVALS.interval(c)
     what = (f"{NAMES[first]}: {first_subset} − {subset}" if first_subset else f"{NAMES[first]} − {NAMES[second]}")
     return {"claim": claim, "difference": what, "points": subset if not first_subset else "(paired per image)",
             "metric": LABELS[metric], "mean": iv.effect if iv else np.nan, "95% low": iv.low if iv else np.nan,
-            "95% high": iv.high if iv else np.nan, "share < 0": float((d < 0).mean()) if len(d) else np.nan,
-            "images": len(d), "thesis difference": thesis}
+            "95% high": iv.high if iv else np.nan, "share < 0": INTERVALS.share_below_zero(c) if iv else np.nan,
+            "images": iv.n if iv else 0, "thesis difference": thesis}
 
 
 # the thesis's differences of the same rows, where its tables have both (means over images, so the

@@ -33,8 +33,8 @@
 # by side for orientation, not as a like-for-like comparison.
 #
 # Everything is read from result files under `results_root` (default `results/`):
-# `ch5/metrics/*.json`, `ch5/per_image/*.csv`, `ch5/samples/*.npz` (the chapter's evaluation
-# stages), `ch5/pose/*.json` (its ego-motion stage), `ch4/metrics/monodepth2.json` (the
+# `ch5/metrics/*.json`, `ch5/samples/*.npz` (the chapter's evaluation stages), `ch5/intervals.csv`
+# (stage `intervals_ch5`: every bootstrap interval shown, from `ch5/per_image/*.csv`), `ch5/pose/*.json` (its ego-motion stage), `ch4/metrics/monodepth2.json` (the
 # non-forecasting baseline), and, for the figure's context frames, the KITTI root of
 # `params.data.kitti_root`. Training times come from `runs/ch5/*/train_time.json`. A missing
 # file is named where it is needed and its rows are left out.
@@ -58,8 +58,10 @@ from IPython.display import HTML, Markdown, display
 from matplotlib.colors import LogNorm
 from matplotlib.lines import Line2D
 
-from depthcast.claims.bootstrap import Interval, bootstrap_mean
+from depthcast.claims.bootstrap import Interval
 from depthcast.config import load_params
+from depthcast.evaluation.intervals import FILE as INTERVALS_FILE
+from depthcast.evaluation.intervals import Comparison, Intervals, Sample
 from depthcast.data.formats import kitti_raw, synth_gt
 from depthcast.geometry import scale_intrinsics
 from depthcast.metrics.depth import METRICS
@@ -112,45 +114,20 @@ def metrics_of(key: str, chapter: str = CHAPTER) -> dict | None:
     return _cache[(chapter, "m", key)]
 
 
-def per_image(key: str) -> pd.DataFrame | None:
-    if ("pi", key) not in _cache:
-        path = find("per_image", key, "csv")
-        _cache[("pi", key)] = pd.read_csv(path) if path else None
-    return _cache[("pi", key)]
-
-
-def image_values(key: str, subset: str, metric: str = "abs_rel") -> pd.Series | None:
-    df = per_image(key)
-    if df is None:
-        return None
-    return df[df["subset"] == subset].set_index("item")[metric]
+INTERVALS = Intervals(RESULTS / CHAPTER / INTERVALS_FILE)  # stage intervals_ch5
 
 
 def paired(key: str, other: str, subset: str = "all", metric: str = "abs_rel") -> Interval | None:
     """Mean per-image ``key`` − ``other`` (paired on the test frame's split line), 95 % bootstrap interval."""
-    a, b = image_values(key, subset, metric), image_values(other, subset, metric)
-    if a is None or b is None:
-        return None
-    d = (a - b).dropna()  # aligned on the items; images without points of the subset drop out
-    return bootstrap_mean(d.to_numpy()) if len(d) else None
+    return INTERVALS.interval(Comparison("difference", Sample(CHAPTER, key, subset, metric),
+                                         Sample(CHAPTER, other, subset, metric)))
 
 
-def paired_ratio(key: str, base: str, subset: str, metric: str = "abs_rel", n_boot: int = 10_000,
-                 seed: int = 0) -> tuple[float, float, float, int] | None:
+def paired_ratio(key: str, base: str, subset: str, metric: str = "abs_rel") -> Interval | None:
     """Relative change mean(key)/mean(base) − 1 over the paired images, with a 95 % percentile
-    bootstrap interval (the images resampled together, as bootstrap_mean resamples them)."""
-    a, b = image_values(key, subset, metric), image_values(base, subset, metric)
-    if a is None or b is None:
-        return None
-    both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner").dropna()
-    if both.empty:
-        return None
-    x, y = both["a"].to_numpy(np.float64), both["b"].to_numpy(np.float64)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(x), size=(n_boot, len(x)))
-    ratios = x[idx].mean(axis=1) / y[idx].mean(axis=1) - 1
-    low, high = np.quantile(ratios, [0.025, 0.975])
-    return float(x.mean() / y.mean() - 1), float(low), float(high), len(x)
+    bootstrap interval (the images resampled together)."""
+    return INTERVALS.interval(Comparison("ratio", Sample(CHAPTER, key, subset, metric),
+                                         Sample(CHAPTER, base, subset, metric)))
 
 
 DELTA = "$\\Delta$ Abs Rel − ours"  # row minus ours, per image
@@ -368,12 +345,12 @@ for key_range, printed in RANGES.items():
     thesis_table = 100 * (float(ref_by.loc[(printed, "Ours"), "abs_rel"])
                           / float(ref_by.loc[(printed, "ForecastMonodepth2"), "abs_rel"]) - 1)
     rel_rows.append({"range": printed,
-                     "relative AbsRel change [%] (measured)": 100 * ratio[0] if ratio else np.nan,
-                     "95 % low [%]": 100 * ratio[1] if ratio else np.nan,
-                     "95 % high [%]": 100 * ratio[2] if ratio else np.nan,
+                     "relative AbsRel change [%] (measured)": 100 * ratio.effect if ratio else np.nan,
+                     "95 % low [%]": 100 * ratio.low if ratio else np.nan,
+                     "95 % high [%]": 100 * ratio.high if ratio else np.nan,
                      "$\\Delta$ Abs Rel ours − ForecastMonodepth2": iv.effect if iv else np.nan,
                      "$\\Delta$ 95 % low": iv.low if iv else np.nan, "$\\Delta$ 95 % high": iv.high if iv else np.nan,
-                     "paired images": ratio[3] if ratio else np.nan,
+                     "paired images": ratio.n if ratio else np.nan,
                      "thesis, text [%]": THESIS_TEXT.get(key_range, np.nan),
                      "thesis, from its table [%]": thesis_table})
 rel = pd.DataFrame(rel_rows)

@@ -33,8 +33,10 @@
 # `ch6/per_image/<variant>/t<n>.csv`, `ch6/samples/<variant>/t<n>.npz` (the chapter's
 # evaluation stages), `ch6/metrics/e2_vae/vae_spread.json`, `ch5/{metrics,per_image,samples}/`
 # (the chapter-5 forecasters at 0.5 s), `ch4/{metrics,per_image}/` (chapter 4's method and
-# the ManyDepth-style model) and `ch6/{metrics,per_image}/generalisation/` (the generalisation study). Training times come from `runs/ch6/*/train_time.json`. A missing
-# file is named where it is needed and its rows are left out.
+# the ManyDepth-style model), `ch6/{metrics,per_image}/generalisation/` (the generalisation study)
+# and `ch6/intervals.csv` (stage `intervals_ch6`: every bootstrap interval shown, from those
+# per-image files). Training times come from `runs/ch6/*/train_time.json`. A missing file is
+# named where it is needed and its rows are left out.
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
@@ -52,8 +54,10 @@ import pandas as pd
 from IPython.display import HTML, Markdown, display
 from matplotlib.colors import LogNorm
 
-from depthcast.claims.bootstrap import Interval, bootstrap_mean
+from depthcast.claims.bootstrap import Interval
 from depthcast.config import load_params
+from depthcast.evaluation.intervals import FILE as INTERVALS_FILE
+from depthcast.evaluation.intervals import Comparison, Intervals, Sample
 from depthcast.metrics.depth import METRICS
 from depthcast.report.figures import apply_style, save_figure
 from depthcast.report.tables import SOURCE, label_to_name, load_reference, with_sources, write_table
@@ -105,13 +109,17 @@ def image_values(key: str, subset: str = "all", metric: str = "abs_rel", chapter
     return None if df is None else df[df["subset"] == subset].set_index("item")[metric]
 
 
+INTERVALS = Intervals(RESULTS / CHAPTER / INTERVALS_FILE)  # stage intervals_ch6
+
+
 def paired(a: tuple[str, str], b: tuple[str, str], subset: str = "all", metric: str = "abs_rel") -> Interval | None:
     """Mean per-image ``a`` − ``b`` (each ``(chapter, key)``), paired on the test frame, 95 % bootstrap."""
-    x, y = image_values(a[1], subset, metric, a[0]), image_values(b[1], subset, metric, b[0])
-    if x is None or y is None:
-        return None
-    d = (x - y).dropna()
-    return bootstrap_mean(d.to_numpy()) if len(d) else None
+    return INTERVALS.interval(Comparison("difference", Sample(*a, subset, metric), Sample(*b, subset, metric)))
+
+
+def mean_interval(key: str) -> Interval | None:
+    """Mean per-image AbsRel of ``key`` (this chapter), 95 % bootstrap interval over the images."""
+    return INTERVALS.interval(Comparison("mean", Sample(CHAPTER, key)))
 
 
 def row_of(m: dict | None, subset: str = "all", cols=COLS) -> dict:
@@ -197,7 +205,7 @@ ref = load_reference(CHAPTER, "tab:results-1")
 thesis_curve = [float(ref[(ref["predicted"] == STEPS[n]) & (ref["method"] == "Ours (STDepthFormer)")]["abs_rel"].iloc[0])
                 for n in STEPS]
 ax.plot(list(STEPS), thesis_curve, "o--", color="0.5", label="thesis (reported)")
-points = [(n, bootstrap_mean(v.to_numpy())) for n in STEPS if (v := image_values(f"ours/t{n}")) is not None]
+points = [(n, iv) for n in STEPS if (iv := mean_interval(f"ours/t{n}")) is not None]
 if points:
     ns, ivs = zip(*points)
     ax.errorbar(ns, [iv.effect for iv in ivs], yerr=[[iv.effect - iv.low for iv in ivs], [iv.high - iv.effect for iv in ivs]],
@@ -311,7 +319,7 @@ if scale is not None:
 # %%
 ABLATIONS = [("ours/t5", "Ours (shared)"), ("e1_unshared/t5", "E1 unshared"), ("e2_vae/t5", "E2 VAE"),
              ("e3_stereo/t5", "E3 stereo (metric)")]
-bars = [(name, bootstrap_mean(v.to_numpy())) for key, name in ABLATIONS if (v := image_values(key)) is not None]
+bars = [(name, iv) for key, name in ABLATIONS if (iv := mean_interval(key)) is not None]
 if bars:
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
     names, ivs = zip(*bars)
@@ -409,7 +417,7 @@ if all(gen.values()):
     fig, ax = plt.subplots(figsize=(10, 3.4))
     width = 0.8 / len(GEN_MODELS)
     for j, m in enumerate(GEN_MODELS):
-        ivs = [bootstrap_mean(image_values(f"generalisation/{m}/{name}").to_numpy()) for name in sets]
+        ivs = [mean_interval(f"generalisation/{m}/{name}") for name in sets]
         ax.bar(np.arange(len(sets)) + (j - (len(GEN_MODELS) - 1) / 2) * width, [iv.effect for iv in ivs], width,
                yerr=[[iv.effect - iv.low for iv in ivs], [iv.high - iv.effect for iv in ivs]], capsize=3,
                label=GEN_NAMES.get(m, m))

@@ -34,7 +34,7 @@ def test_the_closure_follows_lazy_relative_and_table_driven_imports():
     assert families <= pd_.closure(TREE, {"depthcast.experiments.ch5_references"})
     # a notebook runs its own imports
     modules, files = pd_.entry_points(TREE, "python -m depthcast notebook ch4")
-    assert "depthcast.report.notebooks" in modules and "depthcast.claims.bootstrap" in modules
+    assert "depthcast.report.notebooks" in modules and "depthcast.evaluation.intervals" in modules
     assert files == {ROOT / "notebooks" / "ch4.py"}
     # exempt and inert modules are never needed; the package's docstring-only __init__ is inert
     needed = pd_.needed_files(TREE, "python -m depthcast ch3-adapter evaluate")

@@ -280,6 +280,13 @@ def _deps(args) -> int:
     return 1 if bad else 0
 
 
+def _intervals(args) -> int:
+    from depthcast.evaluation import intervals
+
+    intervals.write(args.chapter, load_params(args.params), args.results)
+    return 0
+
+
 def _index(args) -> int:
     from depthcast import index_page
 
@@ -317,6 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("claims", _claims, "stage: evaluate the claims ledger into results/claims.json", params=False)
     p.add_argument("--results", default="results")
     p.add_argument("-o", "--output", default="results/claims.json")
+    p = command("intervals", _intervals, "stage: the bootstrap intervals a chapter's notebook shows, into "
+                "results/CHAPTER/intervals.csv")
+    p.add_argument("chapter", choices=["ch4", "ch5", "ch6"])
+    p.add_argument("--results", default="results")
     command("index", _index, "stage: render results/index.html, the page a reader starts from", params=False)
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
