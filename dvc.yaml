@@ -106,16 +106,41 @@ stages:
       - data/synth/robotcar:
           persist: true
 
+  lidar_points:
+    # the test split's LiDAR points as the evaluation sees them (evaluation/lidar_points.py), for
+    # the data notebook, which only renders them
+    cmd: python -m depthcast lidar-points
+    deps:
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/evaluation/lidar_points.py
+      - src/depthcast/io.py
+      - src/depthcast/metrics/depth.py
+      - data/synth/kitti
+    params:
+      - data.kitti_root
+      - eval.min_depth
+      - eval.max_depth
+      - eval.crop
+    outs:
+      - results/data/lidar_points.csv:
+          cache: false
+      - results/data/lidar_points.json:
+          cache: false
+
   notebook_data:
     cmd: python -m depthcast notebook data
     deps:
       - notebooks/data.py
       - src/depthcast/data/formats
       - src/depthcast/io.py
-      - src/depthcast/metrics/depth.py
       - src/depthcast/report
       - data/reference/ch4/tab_staticVSdynamic.csv
       - data/reference/ch5/tab_distance_filtred.csv
+      - results/data/lidar_points.csv
+      - results/data/lidar_points.json
       - data/synth/kitti
       - data/synth/kitti_odometry
       - data/synth/cityscapes

@@ -21,6 +21,7 @@
 # %% tags=["parameters"]
 params_path = "params.yaml"
 out_root = "results"  # where tables and figures go (the runner stages them, then publishes)
+results_root = "results"  # where the lidar_points stage wrote the test split's LiDAR statistics
 
 # %%
 import csv
@@ -36,7 +37,6 @@ from matplotlib.patches import Patch
 
 from depthcast.config import SYNTH_ROOT, load_params
 from depthcast.data.formats import cifar10, cityscapes, kitti_odometry, kitti_raw, nyu_v2, robotcar, synth_gt
-from depthcast.metrics.depth import crop_mask
 from depthcast.report.figures import apply_style, save_figure
 from depthcast.report.tables import MEASURED, SOURCE, THESIS, load_reference, write_table
 
@@ -202,35 +202,19 @@ display(Markdown(paths["md"].read_text()))
 # For every test frame: the scan projected into its camera (`KittiRawDrive.lidar_depth`), valid
 # where $10^{-3} < d < 80$ m inside the Garg crop (`depthcast.metrics.depth.crop_mask`), as the
 # evaluation sees it; on the synthetic drives, each valid point is also looked up in the frame's
-# dynamic mask (`synth_gt/dynamic`: pixels of objects that move in this drive). The same pass
-# checks how the scan relates to the dense depth (last section).
+# dynamic mask (`synth_gt/dynamic`: pixels of objects that move in this drive). The stage
+# `lidar_points` (`depthcast.evaluation.lidar_points`) counted them into
+# `results/data/lidar_points.{csv,json}`; the same pass checks how the scan relates to the dense
+# depth (last section).
 
 # %%
-per_frame, lidar_depths = [], []
-max_offcentre_px, max_depth_diff_m = 0.0, 0.0
-for e in kitti_test:
-    drive = drives[e.folder]
-    lidar = drive.lidar_depth(e.frame, e.cam)
-    H, W = lidar.shape
-    valid = (lidar > MIN_DEPTH) & (lidar < MAX_DEPTH) & crop_mask(H, W, CROP).numpy()
-    d = lidar[valid]
-    row = {"folder": e.folder, "frame": e.frame, "points": int(valid.sum()), "dynamic": None}
-    if has_gt[e.folder] and e.cam == 2:
-        row["dynamic"] = int(synth_gt.read_dynamic(drive.path, e.frame)[valid].sum())
-        # how far each point projects from a pixel centre, and how it compares to the dense depth
-        xyz = drive.velodyne(e.frame)[:, :3].astype(np.float64)
-        uvz = np.c_[xyz, np.ones(len(xyz))] @ drive.calib.P_velo_to_image(e.cam).T
-        uv = uvz[uvz[:, 2] > 0, :2] / uvz[uvz[:, 2] > 0, 2:]
-        max_offcentre_px = max(max_offcentre_px, float(np.abs(uv - np.round(uv)).max(initial=0.0)))
-        dense = synth_gt.read_dense_depth(drive.path, e.frame, e.cam)
-        hit = lidar > 0
-        max_depth_diff_m = max(max_depth_diff_m, float(np.abs(lidar[hit] - dense[hit]).max(initial=0.0)))
-    per_frame.append(row)
-    lidar_depths.append(d)
-per_frame = pd.DataFrame(per_frame)
-kitti_points = np.concatenate(lidar_depths)
+per_frame = pd.read_csv(Path(results_root) / CHAPTER / "lidar_points.csv", dtype={"dynamic": "Int64"})
+lidar_summary = json.loads((Path(results_root) / CHAPTER / "lidar_points.json").read_text())
+if len(per_frame) != len(kitti_test) or lidar_summary["protocol"] != {"min_depth": MIN_DEPTH, "max_depth": MAX_DEPTH,
+                                                                      "crop": CROP}:
+    raise ValueError("results/data/lidar_points.* are not of this test split and protocol: rerun stage lidar_points")
 have_dynamic = per_frame["dynamic"].notna().all()
-display(Markdown(f"{len(kitti_test)} test frames, {len(kitti_points):,} valid LiDAR points "
+display(Markdown(f"{len(kitti_test)} test frames, {lidar_summary['points']:,} valid LiDAR points "
                  f"({per_frame['points'].min()}–{per_frame['points'].max()} per frame)."))
 
 # %% [markdown]
@@ -306,8 +290,8 @@ show(fig, "fig:data_kitti_sample")
 # tab:distance_filtred caption; `data/reference/`).
 
 # %%
-n_points = len(kitti_points)
-ranges = {"[0, 10) m": (0, 10), "[10, 30) m": (10, 30), "[30, 80] m": (30, np.inf)}
+n_points = lidar_summary["points"]
+ranges = {"[0, 10) m": "0-10m", "[10, 30) m": "10-30m", "[30, 80] m": "30-80m"}  # printed: lidar_points column
 measured = {"split": "synthetic Eigen test" if have_dynamic else "Eigen test", "frames": len(kitti_test),
             "valid points": n_points}
 if have_dynamic:
@@ -316,8 +300,8 @@ if have_dynamic:
     measured["dynamic %"] = 100 * n_dynamic / n_points
 else:
     measured["static %"] = measured["dynamic %"] = "n/a (no dynamic masks)"
-for key, (lo, hi) in ranges.items():
-    measured[key + " %"] = 100 * float(((kitti_points >= lo) & (kitti_points < hi)).mean())
+for key, column in ranges.items():
+    measured[key + " %"] = 100 * float(int(per_frame[column].sum()) / n_points)
 range_shares = load_reference("ch5", "tab:distance_filtred").drop_duplicates("range")["range_share_pct"].tolist()
 thesis = {"split": "KITTI Eigen test",
           "static %": float(load_reference("ch4", "tab:staticVSdynamic")["static_share_pct"].iloc[0]),
@@ -451,7 +435,6 @@ MAX_FRAMES = 100  # at most this many frames per dataset (evenly spaced), so rea
 nyu_hist_idx = nyu_test[np.unique(np.linspace(0, len(nyu_test) - 1, min(MAX_FRAMES, len(nyu_test))).astype(int))]
 city_idx = np.unique(np.linspace(0, len(city["val"]) - 1, min(MAX_FRAMES, len(city["val"]))).astype(int))
 depths = {
-    f"KITTI Eigen test LiDAR ({CROP} crop, < {MAX_DEPTH:g} m)": kitti_points,
     "NYU test": nyu_v2.read_nyu_labeled(nyu_mat, nyu_hist_idx)["depths"].ravel(),
     "Cityscapes val": np.concatenate([city["val"].depth(int(i)).ravel() for i in city_idx]),
 }
@@ -459,13 +442,16 @@ if day_row is not None:
     ts_all = day.timestamps()
     ts_pick = [ts_all[i] for i in np.unique(np.linspace(0, len(ts_all) - 1, min(MAX_FRAMES, len(ts_all))).astype(int))]
     depths["RobotCar day test LiDAR"] = np.concatenate([day.depth(ts).ravel() for ts in ts_pick])
-bins = np.geomspace(0.1, 300, 71)
-fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+bins = np.array(lidar_summary["histogram"]["bins_m"])  # the KITTI points come counted on these bins
+pct = lidar_summary["percentiles_m"]
+histograms = {f"KITTI Eigen test LiDAR ({CROP} crop, < {MAX_DEPTH:g} m)":
+              (np.array(lidar_summary["histogram"]["counts"]), n_points, pct["1"], pct["99"])}
 for name, d in depths.items():
     d = d[d > 0]
-    counts, _ = np.histogram(d, bins)
-    ax.stairs(100 * counts / len(d), bins, lw=1.4,
-              label=f"{name}: {len(d):,} points, {np.percentile(d, 1):.1f}–{np.percentile(d, 99):.0f} m (1–99 %)")
+    histograms[name] = (np.histogram(d, bins)[0], len(d), np.percentile(d, 1), np.percentile(d, 99))
+fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+for name, (counts, n, low, high) in histograms.items():
+    ax.stairs(100 * counts / n, bins, lw=1.4, label=f"{name}: {n:,} points, {low:.1f}–{high:.0f} m (1–99 %)")
 for x in (10, 30, 80):
     ax.axvline(x, color="0.7", lw=0.8, ls=":", zorder=0)
 ax.set(xscale="log", xlabel="ground-truth depth [m]", ylabel="share of points per bin [%]",
@@ -491,8 +477,9 @@ show(fig, "fig:data_depth_hist")
 if have_dynamic:
     display(Markdown(
         f"Measured over the {len(kitti_test)} Eigen test frames: the scan's points project at most "
-        f"**{max_offcentre_px:.1e} px** from a pixel centre, and the projected LiDAR depth differs from the "
-        f"dense depth PNG at its pixel by at most **{max_depth_diff_m:.4f} m** "
+        f"**{lidar_summary['synthetic_alignment']['max_offcentre_px']:.1e} px** from a pixel centre, and the "
+        f"projected LiDAR depth differs from the dense depth PNG at its pixel by at most "
+        f"**{lidar_summary['synthetic_alignment']['max_depth_difference_m']:.4f} m** "
         f"(half a 1/256 m step is {1 / 512:.4f} m)."))
 else:
     display(Markdown("These drives have no synthetic ground truth (real KITTI): nothing to compare."))

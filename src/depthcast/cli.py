@@ -280,6 +280,13 @@ def _deps(args) -> int:
     return 1 if bad else 0
 
 
+def _lidar_points(args) -> int:
+    from depthcast.evaluation import lidar_points
+
+    lidar_points.write(load_params(args.params))
+    return 0
+
+
 def _intervals(args) -> int:
     from depthcast.evaluation import intervals
 
@@ -324,6 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("claims", _claims, "stage: evaluate the claims ledger into results/claims.json", params=False)
     p.add_argument("--results", default="results")
     p.add_argument("-o", "--output", default="results/claims.json")
+    command("lidar-points", _lidar_points, "stage: the valid LiDAR points of the Eigen test split, per frame and "
+            "as a depth histogram, into results/data/lidar_points.{csv,json}")
     p = command("intervals", _intervals, "stage: the bootstrap intervals a chapter's notebook shows, into "
                 "results/CHAPTER/intervals.csv")
     p.add_argument("chapter", choices=["ch4", "ch5", "ch6"])
