@@ -141,3 +141,8 @@ def test_the_cpu_depth_floor_reaches_every_model_that_starts_from_the_baseline()
             assert InstaDMOptions.from_mapping(inst.insta_dm).min_depth == floor
             many = ManyDepthOptions.from_mapping(inst.manydepth)
             assert (many.min_depth, many.init_min_depth) == (floor, floor)
+
+
+def test_real_kitti_is_scored_as_the_published_rows_and_the_synthetic_scans_exactly():
+    assert preset("paper").eval.gt == "lidar_export"   # the community's GT export (evaluation/kitti_gt.py)
+    assert preset("cpu").eval.gt == preset("smoke").eval.gt == "lidar"

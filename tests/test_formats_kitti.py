@@ -95,6 +95,62 @@ def test_project_velodyne_matlab_offset_shifts_one_pixel():
     np.testing.assert_allclose(depth, expected, atol=1e-5)
 
 
+def test_project_velodyne_forward_depth_keeps_the_pixels_and_stores_velo_x():
+    calib = _small_calib()
+    camera = kr.project_velodyne(POINTS, calib, cam=2)
+    forward = kr.project_velodyne(POINTS, calib, cam=2, depth="forward")
+    # T_CAM0_VELO puts the LiDAR 0.5 m behind the camera: forward distance = camera z + 0.5
+    np.testing.assert_array_equal(forward > 0, camera > 0)
+    np.testing.assert_allclose(forward[camera > 0], camera[camera > 0] + 0.5, atol=1e-5)
+    assert forward[4, 6] == pytest.approx(4.5)   # D, the nearest of A, D, E on that pixel either way
+    with pytest.raises(ValueError, match="'camera' or 'forward'"):
+        kr.project_velodyne(POINTS, calib, depth="range")
+
+
+def _export_gt_depth(points: np.ndarray, calib: kr.KittiCalib, cam: int) -> np.ndarray:
+    """The community's ground-truth export, step by step as monodepth2 describes it (the test's
+    oracle): points with velo x >= 0, projected by P_rect @ R_rect_00 @ T_cam0_velo, pixel = round
+    after dividing by the projection's z, minus 1 (MATLAB), depth = velo x, the smallest on a pixel."""
+    W, H = calib.image_size[cam]
+    depth = np.zeros((H, W))
+    for x, y, z in points[:, :3].astype(np.float64):
+        if x < 0:
+            continue
+        p = calib.P_velo_to_image(cam) @ np.array([x, y, z, 1.0])
+        u, v = int(np.round(p[0] / p[2])) - 1, int(np.round(p[1] / p[2])) - 1
+        if 0 <= u < W and 0 <= v < H and (depth[v, u] == 0 or x < depth[v, u]):
+            depth[v, u] = x
+    return depth.astype(np.float32)
+
+
+def test_the_export_convention_is_the_community_gt_on_a_real_kitti_calibration(tmp_path):
+    """eval.gt lidar_export against the oracle above, on KITTI's own calibration and a random scan
+    in front of the car; the exact convention (eval.gt lidar) differs by the LiDAR's 0.27 m offset."""
+    from depthcast.evaluation.kitti_gt import ground_truth
+
+    date_dir = tmp_path / "2011_09_26"
+    _write_real_calib(date_dir)
+    calib = kr.read_calib(date_dir)
+    rng = np.random.default_rng(0)
+    n = 4000
+    points = np.c_[rng.uniform(3, 60, n), rng.uniform(-20, 20, n), rng.uniform(-2, 1, n), rng.uniform(0, 1, n)]
+    points = points.astype(np.float32)
+    drive_dir = date_dir / kr.drive_name("2011_09_26", 1)
+    kr.write_velodyne(kr.velodyne_path(drive_dir, 0), points)
+    drive = kr.KittiRawDrive(tmp_path, "2011_09_26", 1)
+    export = ground_truth(drive, 0, 2, "lidar_export")
+    np.testing.assert_allclose(export, _export_gt_depth(points, calib, 2), rtol=0, atol=1e-5)
+    assert (export > 0).sum() > 500
+    exact = ground_truth(drive, 0, 2, "lidar")
+    shifted = exact[1:, 1:]   # the export's pixel (u - 1, v - 1) is the exact map's (u, v)
+    both = (shifted > 0) & (export[:-1, :-1] > 0)
+    assert both.sum() > 0.9 * (export > 0).sum()
+    offset = export[:-1, :-1][both] - shifted[both]
+    assert 0.25 < np.median(offset) < 0.30   # T_cam0_velo's 0.27 m, give or take the rotation
+    with pytest.raises(ValueError, match="lidar, lidar_export or improved"):
+        ground_truth(drive, 0, 2, "velodyne")
+
+
 # ------------------------------------------------------------------------------------- calib
 
 CAM_TO_CAM_REAL = """\

@@ -105,10 +105,12 @@ class DepthEvalConfig(Section):
     max_depth: PositiveFloat
     crop: Literal["garg", "eigen", "none"]
     median_scaling: bool
-    # Which KITTI ground truth is scored: the test frame's raw LiDAR scan projected into the
-    # camera (the Eigen protocol the thesis follows: "all points that have LiDAR ground truth")
-    # or the improved dense GT of proj_depth/groundtruth (Uhrig et al.; 652 of 697 real test frames).
-    gt: Literal["lidar", "improved"]
+    # Which KITTI ground truth is scored (depthcast.evaluation.kitti_gt): the test frame's raw LiDAR
+    # scan projected into the camera (the Eigen protocol the thesis follows: "all points that have
+    # LiDAR ground truth"), exactly (lidar) or as the community's GT export does it (lidar_export:
+    # forward distance, one pixel up-left; what the published rows are scored on), or the improved
+    # dense GT of proj_depth/groundtruth (Uhrig et al.; 652 of 697 real test frames).
+    gt: Literal["lidar", "lidar_export", "improved"]
     batch_size: PositiveInt   # test images per forward pass (depthcast.evaluation.depth)
     samples: NonNegativeInt   # first test images whose maps are kept in results/<ch>/samples/ for figures
 
@@ -1134,7 +1136,9 @@ def preset(name: str) -> Params:
     """The complete configuration of preset ``name`` (``smoke``, ``cpu`` or ``paper``)."""
     if name not in PRESETS:
         raise ConfigError(f"preset: unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
-    common = dict(preset=name, seed=0, eval=_EVAL_KITTI, background=_BACKGROUND, pretrain=_pretrain(name),
+    # real KITTI (paper) is scored as the published rows are; the synthetic scans exactly
+    evaluation = dict(_EVAL_KITTI, gt="lidar_export") if name == "paper" else _EVAL_KITTI
+    common = dict(preset=name, seed=0, eval=evaluation, background=_BACKGROUND, pretrain=_pretrain(name),
                   ch4=_ch4(name), ch5=_ch5(name), ch6=_ch6(name))
     if name == "smoke":
         cfg = dict(

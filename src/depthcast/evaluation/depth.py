@@ -23,9 +23,11 @@ Protocol (DESIGN §5, thesis sec:depth-eval and the chapters' setups):
   test frame's split line as ``item``, so that every horizon pairs with every other;
 - the predicted depth is inverted to disparity, resized bilinearly to the GT size and inverted
   back (the KITTI convention);
-- ground truth (``eval.gt``): ``lidar`` = the test frame's raw LiDAR scan projected into the
-  camera, the Eigen protocol the thesis follows ("testing is performed on all points that have
-  LiDAR ground truth", "median ground-truth LiDAR"); ``improved`` = the dense improved GT of
+- ground truth (``eval.gt``, :mod:`depthcast.evaluation.kitti_gt`): ``lidar`` = the test frame's
+  raw LiDAR scan projected into the camera, the Eigen protocol the thesis follows ("testing is
+  performed on all points that have LiDAR ground truth", "median ground-truth LiDAR");
+  ``lidar_export`` = the same scan as the community's GT export stores it (forward distance, one
+  pixel up-left; the ``paper`` preset's default); ``improved`` = the dense improved GT of
   ``proj_depth/groundtruth`` (Uhrig et al. 2017) for those who want it;
 - :func:`depthcast.metrics.depth.evaluate_image`: valid range, Garg crop, one median scale per
   image over *all* valid points (only when both ``eval.median_scaling`` and the model's

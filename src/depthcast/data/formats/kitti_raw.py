@@ -473,14 +473,20 @@ def project_velodyne(
     image_size: tuple[int, int] | None = None,
     *,
     matlab_offset: bool = False,
+    depth: str = "camera",
 ) -> np.ndarray:
     """Sparse depth map (H, W) float32 metres (0 = no point) of a velodyne cloud in camera ``cam``.
 
-    As the community does it (monodepth2 ``generate_depth_map``): ``P_rect_cam @ R_rect_00 @
-    T_cam0_velo`` on homogeneous points, keep points with velo x > 0 (in front of the car; also
-    depth > 0), divide by depth, ``np.round`` to the nearest pixel (ties to even, like numpy),
-    keep those inside the image, and on a pixel hit by several points keep the nearest.
-    The depth is the third row of that projection (camera z).
+    The projection of monodepth2's ``generate_depth_map``: ``P_rect_cam @ R_rect_00 @ T_cam0_velo``
+    on homogeneous points, keep points with velo x > 0 (in front of the car; also camera z > 0),
+    divide by camera z, ``np.round`` to the nearest pixel (ties to even, like numpy), keep those
+    inside the image, and on a pixel hit by several points keep the smallest depth.
+
+    ``depth`` is the value stored: ``"camera"`` (default) the third row of that projection, the
+    camera's z; ``"forward"`` the point's forward distance in the LiDAR frame (velo x), which is
+    what the community's ground-truth export stores (monodepth2 ``export_gt_depth.py`` calls
+    ``generate_depth_map(..., vel_depth=True)``). On the KITTI rig the two differ by about 0.27 m,
+    the LiDAR sitting behind the cameras.
 
     ``matlab_offset=True`` also subtracts 1 from u and v after rounding, as the community code
     does (a carry-over from MATLAB's 1-based indices). The default is False because our pixels
@@ -488,6 +494,8 @@ def project_velodyne(
     offset the projected GT is shifted one pixel up and left of the image content.
     ``image_size`` (W, H) defaults to the calibration's ``S_rect`` of ``cam``.
     """
+    if depth not in ("camera", "forward"):
+        raise ValueError(f"depth must be 'camera' or 'forward', got {depth!r}")
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] < 3:
         raise ValueError(f"velodyne points must be (N, 3+), got {points.shape}")
@@ -496,7 +504,8 @@ def project_velodyne(
     xyz = xyz[np.isfinite(xyz).all(axis=1) & (xyz[:, 0] > 0)]
     proj = np.hstack([xyz, np.ones((len(xyz), 1))]) @ calib.P_velo_to_image(cam).T
     z = proj[:, 2]
-    proj, z = proj[z > 0], z[z > 0]
+    proj, z, forward = proj[z > 0], z[z > 0], xyz[z > 0, 0]
+    value = z if depth == "camera" else forward
     u = np.round(proj[:, 0] / z)
     v = np.round(proj[:, 1] / z)
     if matlab_offset:
@@ -504,7 +513,7 @@ def project_velodyne(
     inside = (u >= 0) & (v >= 0) & (u < W) & (v < H)
     flat = v[inside].astype(np.int64) * W + u[inside].astype(np.int64)
     nearest = np.full(H * W, np.inf)
-    np.minimum.at(nearest, flat, z[inside])
+    np.minimum.at(nearest, flat, value[inside])
     nearest[np.isinf(nearest)] = 0.0
     return nearest.reshape(H, W).astype(np.float32)
 
@@ -894,9 +903,10 @@ class KittiRawDrive:
         """(N, 4) float32 x, y, z (metres, velodyne frame), reflectance."""
         return read_velodyne(velodyne_path(self.path, frame))
 
-    def lidar_depth(self, frame: int, cam: int = 2, *, matlab_offset: bool = False) -> np.ndarray:
+    def lidar_depth(self, frame: int, cam: int = 2, *, matlab_offset: bool = False,
+                    depth: str = "camera") -> np.ndarray:
         """(H, W) float32 metres, the scan projected into camera ``cam`` (see :func:`project_velodyne`)."""
-        return project_velodyne(self.velodyne(frame), self.calib, cam, matlab_offset=matlab_offset)
+        return project_velodyne(self.velodyne(frame), self.calib, cam, matlab_offset=matlab_offset, depth=depth)
 
     def has_depth_gt(self, frame: int, cam: int = 2) -> bool:
         return depth_gt_path(self.path, frame, cam).is_file()
