@@ -481,7 +481,8 @@ stages:
       - ch4.augment
       - ch4.automask_warmup
     outs:
-      - runs/ch4/monodepth2
+      - runs/ch4/monodepth2:
+          persist: true
 
   evaluate_ch4_monodepth2:
     cmd: >-
@@ -628,7 +629,8 @@ stages:
         - ch4.augment
         - ch4.instance
       outs:
-        - runs/ch4/${item}
+        - runs/ch4/${item}:
+            persist: true
 
   evaluate_ch4_instance:
     foreach:   # result name: run dir (A7 is ours)
@@ -990,7 +992,8 @@ stages:
         - ch5.automask_warmup
         - ch5.variants.${key}
       outs:
-        - runs/ch5/${key}
+        - runs/ch5/${key}:
+            persist: true
 
   evaluate_ch5:
     foreach: ${ch5.variants}
@@ -1497,7 +1500,8 @@ stages:
       - ch6.automask_warmup_share
       - ch6.single_frame
     outs:
-      - runs/ch6/single_frame
+      - runs/ch6/single_frame:
+          persist: true
 
   train_ch6:
     foreach: ${ch6.variants}
@@ -1548,7 +1552,8 @@ stages:
         - ch6.stereo_scale
         - ch6.variants.${key}
       outs:
-        - runs/ch6/${key}
+        - runs/ch6/${key}:
+            persist: true
 
   evaluate_ch6:
     foreach: ${ch6.variants}

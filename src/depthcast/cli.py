@@ -14,6 +14,7 @@ from pathlib import Path
 from depthcast.config import DATASETS, DEFAULT_PARAMS, PRESETS, ConfigError, dump_params, load_params, preset
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.stage_resume import prepare_from_dvc
 from depthcast.stage_times import record_from_dvc
 
 
@@ -446,10 +447,15 @@ def _bad_weights_file(err: BaseException) -> str | None:
     return None
 
 
+RESUMABLE = {"train"}  # commands whose run folders persist in dvc.yaml
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         start = time.perf_counter()
+        if args.command in RESUMABLE:  # under dvc repro: resume a killed run, or start afresh (stage_resume.py)
+            prepare_from_dvc()
         code = args.fn(args)
         if not code:  # a stage that succeeded records its own wall time (stage_times.py)
             record_from_dvc(time.perf_counter() - start)
