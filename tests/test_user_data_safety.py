@@ -28,7 +28,9 @@ pytestmark = pytest.mark.timeout(600)  # hang guard: about 15 s each here
 @pytest.fixture
 def project(tmp_path):
     copy_tree(tmp_path)
-    env = dict(os.environ, PYTHONPATH=str(tmp_path / "src"))
+    # the stage commands' `python` must be this interpreter (a clean clone's .venv), as in smoke_copy
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "src"),
+               PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     for cmd in (["git", "init", "-q"], [sys.executable, "-m", "depthcast", "params", "--preset", "smoke"]):
         subprocess.run(cmd, cwd=tmp_path, env=env, check=True, capture_output=True)
     return tmp_path, env
