@@ -52,12 +52,13 @@ def _digest(path: Path) -> dict[str, list[int]]:
 def configuration(root: Path, stage_name: str) -> tuple[dict, list[Path]]:
     """(the stage's configuration, its persisted run folders), read through DVC's own view of dvc.yaml."""
     from dvc.repo import Repo
+    from dvc.stage.exceptions import StageNotFound
 
     with Repo(str(root)) as repo:
-        stages = {s.name: s for s in repo.index.stages}
-        if stage_name not in stages:
-            raise UserError(f"DVC_STAGE={stage_name}: no such stage in {root / 'dvc.yaml'}")
-        stage = stages[stage_name]
+        try:   # this stage only (foreach resolved): half the time of building the whole index
+            (stage,) = repo.stage.collect(stage_name)
+        except StageNotFound as err:
+            raise UserError(f"DVC_STAGE={stage_name}: no such stage in {root / 'dvc.yaml'} ({err})") from None
         params: dict[str, object] = {}
         deps: dict[str, object] = {}
         for dep in stage.deps:
