@@ -51,6 +51,15 @@ def _cpu_with(dotted: str, value):
         ("ch3.seed", -1, "ch3.seed: Input should be greater than or equal to 0"),
         # chapter 5 starts from the chapter-4 decoder: another depth range would change its units
         ("ch5.model.min_depth", 0.1, "<root>: ch5.model.min_depth / max_depth (0.1, 100.0) must be ch4.model's"),
+        # the chapter-4 model sections are typed like every other (their keys: the options dataclasses)
+        ("ch4.instance.ours.ego_widht", 64, "ch4.instance.ours.ego_widht: unknown key"),
+        ("ch4.instance.ours.fpn.channels", "64", "ch4.instance.ours.fpn.channels: Input should be a valid integer"),
+        ("ch4.instance.ours.ego_level", 2, "ch4.instance.ours.ego_level: Input should be 4, 8, 16 or 32"),
+        ("ch4.instance.larger_fpn.repeats", 0, "ch4.instance.larger_fpn.repeats: Input should be greater than 0"),
+        ("ch4.instance.insta_dm.min_depth", float("nan"), "ch4.instance.insta_dm.min_depth: Input should be a finite"),
+        ("ch4.instance.manydepth.binning", "log", "ch4.instance.manydepth.binning: Input should be 'linear' or"),
+        ("ch4.instance.segmenter.train.lr", 0, "ch4.instance.segmenter.train.lr: Input should be greater than 0"),
+        ("ch4.instance.segmenter.model", {"fpn_chanels": 8}, "ch4.instance.segmenter.model.fpn_chanels: unknown key"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):
@@ -146,3 +155,52 @@ def test_the_cpu_depth_floor_reaches_every_model_that_starts_from_the_baseline()
 def test_real_kitti_is_scored_as_the_published_rows_and_the_synthetic_scans_exactly():
     assert preset("paper").eval.gt == "lidar_export"   # the community's GT export (evaluation/kitti_gt.py)
     assert preset("cpu").eval.gt == preset("smoke").eval.gt == "lidar"
+
+
+def test_the_typed_model_sections_have_the_options_dataclasses_keys():
+    """Each chapter-4 model section is typed in the schema; its keys are its options dataclass's fields."""
+    import dataclasses
+
+    from depthcast import config
+    from depthcast.experiments.ch4_segmenter import SegmenterStageConfig
+    from depthcast.models.fpn import FPNOptions
+    from depthcast.models.insta_dm import InstaDMOptions
+    from depthcast.models.instance_depth import InstanceDepthOptions
+    from depthcast.models.instance_pose import InstancePoseOptions
+    from depthcast.models.instance_segmenter import SegmenterOptions
+    from depthcast.models.manydepth import ManyDepthOptions
+
+    added_by_the_stage = {"kitti_root", "seed"}
+    for typed, options, less in [
+        (config.FPNOptionsMap, FPNOptions, set()),
+        (config.InstancePoseOptionsMap, InstancePoseOptions, set()),
+        (config.InstanceDepthOptionsMap, InstanceDepthOptions, set()),
+        (config.InstaDMOptionsMap, InstaDMOptions, set()),
+        (config.ManyDepthOptionsMap, ManyDepthOptions, set()),
+        (config.SegmenterOptionsMap, SegmenterOptions, set()),
+        (config.SegmenterStageMap, SegmenterStageConfig, added_by_the_stage),
+    ]:
+        fields = {f.name for f in dataclasses.fields(options)} - less
+        assert set(typed.__annotations__) == fields, typed.__name__
+    for section in ("ours", "resnet_fpn", "larger_fpn", "insta_dm", "manydepth", "segmenter"):
+        hint = config.Ch4InstanceConfig.model_fields[section].annotation
+        assert hint is not dict and "Any" not in str(hint), section
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_every_preset_builds_its_chapter4_models_options(name):
+    """The typed sections still reach the models' own checks as plain mappings (every preset's)."""
+    from depthcast.experiments.ch4_instance import ours_options
+    from depthcast.experiments.ch4_segmenter import SegmenterStageConfig
+    from depthcast.models.insta_dm import InstaDMOptions
+    from depthcast.models.manydepth import ManyDepthOptions
+
+    p = preset(name)
+    inst = p.ch4.instance
+    assert isinstance(inst.ours, dict) and isinstance(inst.ours["fpn"], dict)
+    for variant in ("ours", "A1", "A6", "A7"):
+        assert ours_options(p.ch4, variant).fpn.backbone
+    assert InstaDMOptions.from_mapping(inst.insta_dm).encoder
+    assert ManyDepthOptions.from_mapping(inst.manydepth).num_bins > 0
+    stage = SegmenterStageConfig.from_section(dict(inst.segmenter, kitti_root="data/synth/kitti", seed=0))
+    assert stage.height == inst.segmenter["height"]

@@ -15,6 +15,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ruamel.yaml import YAML, YAMLError
+from typing_extensions import TypedDict
 
 from depthcast.errors import UserError
 
@@ -238,12 +239,136 @@ class Ch4Config(Section):
     instance: Ch4InstanceConfig
 
 
+class _OptionMap(TypedDict, total=False):
+    # a params mapping onto an options dataclass of ``depthcast.models``: any subset of its fields
+    # (the dataclass's defaults fill the rest), typed, an unknown key refused. Plain dicts, so the
+    # model code reads them as before; tests/test_config.py checks the keys against the dataclasses.
+    __pydantic_config__ = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)  # type: ignore[misc]
+
+
+class FPNOptionsMap(_OptionMap, total=False):
+    """``models.fpn.FPNOptions``: the chapter-4 backbone and pyramid."""
+
+    backbone: str
+    weights: str | None
+    channels: PositiveInt
+    repeats: PositiveInt
+    in_chans: PositiveInt
+
+
+class InstancePoseOptionsMap(_OptionMap, total=False):
+    """``models.instance_pose.InstancePoseOptions``: the per-instance pose transformer."""
+
+    roi_size: PositiveInt
+    sampling_ratio: PositiveInt
+    d_model: PositiveInt
+    heads: PositiveInt
+    ffn: PositiveInt
+    encoder_layers: PositiveInt
+    decoder_layers: PositiveInt
+    dropout: Annotated[float, Field(ge=0, lt=1)]
+    box_embedding: bool
+
+
+class InstanceDepthOptionsMap(_OptionMap, total=False):
+    """``models.instance_depth.InstanceDepthOptions``: ours (= A7), the base of A1-A6."""
+
+    fpn: FPNOptionsMap
+    pose_fpn: FPNOptionsMap | None
+    shared_backbone: bool
+    ego_level: Literal[4, 8, 16, 32]
+    ego_width: PositiveInt
+    piecewise: bool
+    instance: InstancePoseOptionsMap
+    decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]
+    scales: Annotated[int, Field(ge=1, le=4)]
+    num_sources: PositiveInt
+    min_depth: PositiveFloat
+    max_depth: PositiveFloat
+    max_instances: PositiveInt
+
+
+class InstaDMOptionsMap(_OptionMap, total=False):
+    """``models.insta_dm.InstaDMOptions``: the Insta-DM-style comparison."""
+
+    encoder: str
+    encoder_weights: str | None
+    decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]
+    scales: Annotated[int, Field(ge=1, le=4)]
+    pose_encoder: str
+    pose_weights: str | None
+    object_encoder: str
+    object_weights: str | None
+    min_depth: PositiveFloat
+    max_depth: PositiveFloat
+    warp_source_by_ego: bool
+
+
+class ManyDepthOptionsMap(_OptionMap, total=False):
+    """``models.manydepth.ManyDepthOptions``: the ManyDepth-style comparison."""
+
+    encoder: str
+    encoder_weights: str | None
+    pose_encoder: str
+    pose_weights: str | None
+    decoder_channels: Annotated[list[PositiveInt], Field(min_length=5, max_length=5)]
+    scales: Annotated[int, Field(ge=1, le=4)]
+    num_bins: PositiveInt
+    matching_channels: PositiveInt
+    binning: Literal["linear", "inverse"]
+    bins_momentum: Annotated[float, Field(ge=0, le=1)]
+    min_depth: PositiveFloat
+    init_min_depth: PositiveFloat
+    init_max_depth: PositiveFloat
+    max_depth: PositiveFloat
+    consistency_threshold: PositiveFloat
+    matching_sources: list[NonNegativeInt]
+
+
+class SegmenterOptionsMap(_OptionMap, total=False):
+    """``models.instance_segmenter.SegmenterOptions``: the Mask R-CNN's sizes."""
+
+    backbone: str
+    weights: str | None
+    fpn_channels: PositiveInt
+    fpn_repeats: PositiveInt
+    anchor_sizes: list[PositiveInt]
+    aspect_ratios: list[PositiveFloat]
+    rpn_pre_nms_top_n_train: PositiveInt
+    rpn_post_nms_top_n_train: PositiveInt
+    rpn_pre_nms_top_n_test: PositiveInt
+    rpn_post_nms_top_n_test: PositiveInt
+    rpn_batch_size_per_image: PositiveInt
+    box_batch_size_per_image: PositiveInt
+    representation_size: PositiveInt
+    mask_layers: list[PositiveInt]
+    box_score_thresh: Annotated[float, Field(ge=0, le=1)]
+    box_nms_thresh: Annotated[float, Field(gt=0, le=1)]
+    detections_per_img: PositiveInt
+
+
+class SegmenterStageMap(_OptionMap, total=False):
+    """``experiments.ch4_segmenter.SegmenterStageConfig`` less what the stage adds (``kitti_root``, ``seed``)."""
+
+    height: PositiveInt
+    width: PositiveInt
+    model: SegmenterOptionsMap
+    train: TrainConfig
+    class_map: dict[str, str]
+    min_area: PositiveInt
+    flip: bool
+    max_train_images: PositiveInt | None
+    max_eval_images: PositiveInt | None
+    score_threshold: Annotated[float, Field(ge=0, le=1)]
+
+
 class Ch4InstanceConfig(Section):
     """Chapter 4's instance-aware study: ours (= A7), A1-A6, Insta-DM- and ManyDepth-style.
 
-    The model sections are the options of their ``depthcast.models`` classes (``ours``:
-    ``InstanceDepthOptions``, ``insta_dm``: ``InstaDMOptions``, ``manydepth``: ``ManyDepthOptions``),
-    checked when a model is built; ``segmenter`` is ``experiments.ch4_segmenter.SegmenterStageConfig``.
+    The model sections are typed subsets of their ``depthcast.models`` options dataclasses (``ours``:
+    ``InstanceDepthOptions``, ``insta_dm``: ``InstaDMOptions``, ``manydepth``: ``ManyDepthOptions``;
+    ``segmenter``: ``experiments.ch4_segmenter.SegmenterStageConfig``), kept as plain mappings that
+    the model code turns into its options; the dataclasses' defaults fill the keys left out.
     """
 
     masks: Literal["gt", "segmenter"]    # instance masks: the renderer's, or the frozen segmenter's
@@ -254,12 +379,12 @@ class Ch4InstanceConfig(Section):
     instance_warmup: NonNegativeInt      # first steps warped rigidly (the instance poses enter after)
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]
     train: TrainConfig
-    ours: dict[str, Any]
-    resnet_fpn: dict[str, Any]           # A1's pyramid: overrides of ours.fpn
-    larger_fpn: dict[str, Any]           # A7's (= ours) pyramid: overrides of ours.fpn
-    insta_dm: dict[str, Any]
-    manydepth: dict[str, Any]
-    segmenter: dict[str, Any]
+    ours: InstanceDepthOptionsMap
+    resnet_fpn: FPNOptionsMap            # A1's pyramid: overrides of ours.fpn
+    larger_fpn: FPNOptionsMap            # A7's (= ours) pyramid: overrides of ours.fpn
+    insta_dm: InstaDMOptionsMap
+    manydepth: ManyDepthOptionsMap
+    segmenter: SegmenterStageMap
 
 
 class Ch5NetConfig(Section):
