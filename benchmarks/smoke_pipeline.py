@@ -45,14 +45,15 @@ def copy_tree(dest: Path) -> None:
 SMOKE_FREE_GB = 25
 
 
-def smoke_copy(dest: Path) -> dict[str, str]:
+def smoke_copy(dest: Path, needs_gb: float = SMOKE_FREE_GB) -> dict[str, str]:
     """A fresh copy of the project in ``dest`` on the smoke preset, ready for ``dvc repro``; its environment.
 
-    Too little free space is refused up front with one line rather than failing half-way through a stage."""
+    Less than ``needs_gb`` free (default: what the whole smoke pipeline needs) is refused up front
+    with one line rather than failing half-way through a stage."""
     dest.mkdir(parents=True, exist_ok=True)
     free_gb = shutil.disk_usage(dest).free / 1e9
-    if free_gb < SMOKE_FREE_GB:
-        raise RuntimeError(f"{dest}: {free_gb:.1f} GB free; the smoke pipeline needs about {SMOKE_FREE_GB} GB")
+    if free_gb < needs_gb:
+        raise RuntimeError(f"{dest}: {free_gb:.1f} GB free; this smoke run needs about {needs_gb} GB")
     copy_tree(dest)
     env = dict(os.environ, PYTHONPATH=str(dest / "src"), PYTHONUNBUFFERED="1",
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
