@@ -41,6 +41,7 @@ Run: ``python -m depthcast bench ch4_depth_bounds`` on the ``cpu`` params.yaml a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import tempfile
@@ -84,19 +85,25 @@ class FramesWithDepth(KittiFrames):
     def __call__(self, sequence: str, frame: int) -> dict:
         out = super().__call__(sequence, frame)
         folder, cam = parse_sequence(sequence)
-        drive = self.drive(folder)
-        depth = synth_gt.read_dense_depth(drive.path, frame, cam)
+        depth = synth_gt.read_dense_depth(self.drive(folder).path, frame, cam)
         out["depth"] = cv2.resize(depth, (self.width, self.height), interpolation=cv2.INTER_NEAREST)
-        poses = synth_gt.read_camera_poses(drive.path)   # (N, 4, 4) T_world_cam2, row = frame id
+        out["pose"] = self._poses(sequence)[frame]
+        return out
+
+    @functools.cache
+    def _poses(self, sequence: str) -> np.ndarray:
+        """``T_world_cam`` of every frame of ``sequence`` (float32, row = frame id), read once."""
+        folder, cam = parse_sequence(sequence)
+        drive = self.drive(folder)
+        poses = synth_gt.read_camera_poses(drive.path)   # (N, 4, 4) T_world_cam2
         if len(poses) != len(self.frames(sequence)):
             raise ValueError(f"{sequence}: {len(poses)} poses for {len(self.frames(sequence))} frames")
         cam2_from_cam = np.eye(4)
         cam2_from_cam[:3, 3] = drive.calib.offset(2) - drive.calib.offset(cam)   # rectified rig: a translation
-        out["pose"] = (poses[frame] @ cam2_from_cam).astype(np.float32)
-        return out
+        return (poses @ cam2_from_cam).astype(np.float32)
 
 
-def _dynamic(frames: KittiFrames, sequence: str, frame: int) -> np.ndarray:
+def _dynamic(frames: KittiFrames, sequence: str, frame: int) -> np.ndarray | None:
     folder, cam = parse_sequence(sequence)
     if cam != 2:   # the renderer stores the dynamic mask of the left camera only
         return None
@@ -115,18 +122,15 @@ def objective_check(params, frames: KittiFrames, index: list[tuple[str, int]]) -
     """Part 1: the per-pixel photometric error of each depth map, warped with the true poses."""
     left = [(s, f) for s, f in index if parse_sequence(s)[1] == 2]
     chosen = [left[i] for i in np.linspace(0, len(left) - 1, min(N_SNIPPETS, len(left))).round().astype(int)]
-    depths, items = [], []
-    for seq, f in chosen:
-        views = [frames(seq, f + o) for o in (-1, 0, 1)]
-        depths.append(views[1]["depth"])
-        items.append((seq, f, views))
+    items = [(seq, f, [frames(seq, f + o) for o in (-1, 0, 1)]) for seq, f in chosen]
     # the prior: the per-pixel median over every training frame's true depth (sky left out)
     stack = np.stack([frames(s, f)["depth"] for s, f in left[:: max(1, len(left) // 400)]]).astype(np.float64)
     stack[(stack <= 0) | (stack > MAX_GT_DEPTH)] = np.nan
     prior = np.nan_to_num(np.nanmedian(stack, axis=0), nan=MAX_GT_DEPTH).astype(np.float32)
     errors = {k: [] for k in ("true", "true_blurred", "prior", "constant", "identity")}
     wins = {k: [] for k in ("true_blurred", "prior", "constant")}
-    for (seq, f, views), depth in zip(items, depths):
+    for seq, f, views in items:
+        depth = views[1]["depth"]
         valid = (depth > 0) & (depth <= MAX_GT_DEPTH)
         dyn = _dynamic(frames, seq, f)
         keep = valid & ~dyn if dyn is not None else valid
@@ -158,24 +162,19 @@ def objective_check(params, frames: KittiFrames, index: list[tuple[str, int]]) -
     }
 
 
-class SupervisedLoss:
-    """Scale-invariant log loss of every decoder scale (upsampled) against the true depth of frame t."""
-
-    def __init__(self, model: ch4.MonocularDepthPose):
-        self.to_depth = model.to_depth
-
-    def __call__(self, model, batch):
-        t = CH4.position(0)
-        image = batch.get("image_aug", batch["image"])[:, t]
-        gt = batch["depth"][:, t].float()
-        valid = (gt > 0) & (gt <= MAX_GT_DEPTH)
-        total = 0.0
-        for sigma in unwrap(model).depth_outputs(image):
-            sigma = F.interpolate(sigma, size=gt.shape[-2:], mode="bilinear", align_corners=False)
-            d = (torch.log(self.to_depth(sigma)) - torch.log(gt.clamp(min=1e-3)))[valid]
-            total = total + (d.pow(2).mean() - SI_LAMBDA * d.mean().pow(2))
-        loss = total / 4
-        return loss, {"si_log": loss.detach()}
+def supervised_loss(model, batch):
+    """Scale-invariant log loss of every decoder scale (upsampled), averaged, against the true depth of frame t."""
+    net, t = unwrap(model), CH4.position(0)
+    image = batch.get("image_aug", batch["image"])[:, t]
+    gt = batch["depth"][:, t].float()
+    valid = (gt > 0) & (gt <= MAX_GT_DEPTH)
+    terms = []
+    for sigma in net.depth_outputs(image):
+        sigma = F.interpolate(sigma, size=gt.shape[-2:], mode="bilinear", align_corners=False)
+        d = (torch.log(net.to_depth(sigma)) - torch.log(gt.clamp(min=1e-3)))[valid]
+        terms.append(d.pow(2).mean() - SI_LAMBDA * d.mean().pow(2))
+    loss = sum(terms) / len(terms)
+    return loss, {"si_log": loss.detach()}
 
 
 def _as_the_baseline(params):
@@ -194,7 +193,7 @@ def supervised_bound(params) -> dict:
     """Part 2: the baseline's depth network trained on the true depth, scored by the pipeline's evaluation."""
     cfg, model, dataset = _as_the_baseline(params)
     run_dir = RUNS / f"si{SI_LAMBDA:g}"
-    minutes = _train(model, SupervisedLoss(model), dataset, cfg, run_dir, params.seed, scheduler_factory=_schedule(cfg))
+    minutes = _train(model, supervised_loss, dataset, cfg, run_dir, params.seed, scheduler_factory=_schedule(cfg))
     return {"loss": f"mean(d^2) - {SI_LAMBDA:g} mean(d)^2, d = log D - log D_true, every scale",
             "steps": cfg.train.max_steps, "batch_size": cfg.train.batch_size, "train_minutes": minutes,
             **_scores(model, run_dir, params, "supervised_bound")}
