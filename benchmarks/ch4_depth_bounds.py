@@ -112,17 +112,19 @@ def _dynamic(frames: KittiFrames, sequence: str, frame: int) -> np.ndarray | Non
 
 
 def _relative_poses(views: list[dict]) -> torch.Tensor:
-    """``T_source_target`` (2, 4, 4) of frames t-1 and t+1 (``views``: t-1, t, t+1) from the true poses."""
+    """``T_source_target`` (2, 4, 4) of frames t-n and t+n (``views``: t-n, t, t+n) from the true poses."""
     target = views[1]["pose"].astype(np.float64)
     return torch.tensor(np.stack([np.linalg.inv(v["pose"].astype(np.float64)) @ target for v in (views[0], views[2])]),
                         dtype=torch.float32)
 
 
-def objective_check(params, frames: KittiFrames, index: list[tuple[str, int]]) -> dict:
-    """Part 1: the per-pixel photometric error of each depth map, warped with the true poses."""
-    left = [(s, f) for s, f in index if parse_sequence(s)[1] == 2]
+def objective_check(params, frames: KittiFrames, index: list[tuple[str, int]], offset: int = 1) -> dict:
+    """Part 1: the per-pixel photometric error of each depth map, warped with the true poses from
+    the sources t - ``offset`` and t + ``offset``, at the size of ``frames``."""
+    left = [(s, f) for s, f in index if parse_sequence(s)[1] == 2 and
+            {f - offset, f + offset} <= set(frames.frames(s))]
     chosen = [left[i] for i in np.linspace(0, len(left) - 1, min(N_SNIPPETS, len(left))).round().astype(int)]
-    items = [(seq, f, [frames(seq, f + o) for o in (-1, 0, 1)]) for seq, f in chosen]
+    items = [(seq, f, [frames(seq, f + o) for o in (-offset, 0, offset)]) for seq, f in chosen]
     # the prior: the per-pixel median over every training frame's true depth (sky left out)
     stack = np.stack([frames(s, f)["depth"] for s, f in left[:: max(1, len(left) // 400)]]).astype(np.float64)
     stack[(stack <= 0) | (stack > MAX_GT_DEPTH)] = np.nan
@@ -269,7 +271,8 @@ def _scores(model, run_dir: Path, params, name: str) -> dict:
                            chapter="ch4", name=name, results=Path(tmp), progress=False)
     return {"all": {k: metrics["all"][k] for k in ("abs_rel", "sq_rel", "rmse", "a1")},
             "static": {k: metrics["static"][k] for k in ("abs_rel", "sq_rel")},
-            "dynamic": {k: metrics["dynamic"][k] for k in ("abs_rel", "sq_rel")}}
+            "dynamic": {k: metrics["dynamic"][k] for k in ("abs_rel", "sq_rel")},
+            "ranges_abs_rel": {r: m["abs_rel"] for r, m in metrics["ranges"].items()}}
 
 
 def run(cfg, timeit) -> dict:

@@ -1,0 +1,176 @@
+"""Levers of the self-supervised objective at the chapter-4 baseline (issue 14's AbsRel bar).
+
+``ch4_depth_bounds`` found that the baseline's network reaches AbsRel 0.124 when supervised by
+the true depth, 0.210 self-supervised with the true poses, 0.250 as trained: the objective, not
+the network, holds it back. At 64 x 192 a frame-to-frame baseline of about a metre moves a
+point 20 m away by about a pixel, and a 20 % depth error moves its warp by under half a pixel,
+so the photometric error barely tells depths apart. The arms change one thing each:
+
+- **wider source offsets**: the sources t - 2 and t + 2 instead of t - 1 and t + 1 (the parallax
+  doubles; so do occlusions and the share of points leaving the view);
+- **the loss at the render size**: the networks still see 64 x 192 frames, but the photometric
+  error is taken between 96 x 320 frames (the synthetic KITTI's render size in the ``cpu``
+  preset) with every depth scale upsampled to it, as Monodepth2 upsamples to its input size;
+- **the networks at the render size** (96 x 320 in, loss and evaluation input alike), with 400
+  steps: about the baseline's wall time (the issue's "resolution at equal wall time");
+- **three times the steps** (3000, the same schedule shape: lr x 0.1 after 75 %), the training
+  curve on the training drives' validation frames showing how far longer training goes.
+
+Part 1 (no training) is ``ch4_depth_bounds``'s objective check at each offset and size: the
+photometric error of the true depth against the image-independent "farther with height" prior,
+both warped with the true poses. Part 2 trains the baseline as its stage does (same network,
+initialisation, seed, threads, batch, lr, schedule, augmentation, auto-mask warm-up, validation
+every checkpoint; the pose network's poses) with one lever changed, and scores it with the
+pipeline's evaluation. The arm ``baseline`` is the stage's training itself, rerun here, so that
+every comparison is between runs on the same host and rendered data.
+
+Run: ``python -m depthcast bench ch4_objective_levers`` on the ``cpu`` params.yaml after
+``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, 75
+minutes in all). Runs live under ``runs/bench/ch4_objective_levers/<arm>/`` and are reused when
+their weights exist (``bench_minutes.json`` beside them keeps the measured training minutes).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from depthcast.config import load_params
+from depthcast.data.kitti_frames import TRAIN_SPLIT, split_index
+from depthcast.data.sequences import CH4, SnippetSpec
+from depthcast.depthkit.common import Objective, family_loss
+from depthcast.experiments import ch4
+from depthcast.losses.reprojection import ObjectiveOptions
+
+
+def _sibling(name: str):
+    """Another benchmark module of this folder (benchmarks are files, not a package)."""
+    spec = importlib.util.spec_from_file_location(f"benchmarks.{name}", Path(__file__).with_name(f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+bounds = _sibling("ch4_depth_bounds")
+
+RUNS = Path("runs/bench/ch4_objective_levers")
+CHECK_OFFSETS = (1, 2, 3)
+
+
+class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file outside sys.modules)
+    """One change to the baseline's training (``None``: as the stage trains)."""
+
+    doc: str
+    sources: tuple[int, ...] = (-1, 1)          # source offsets of the target t
+    loss_size: tuple[int, int] | None = None     # (H, W) of the photometric loss (default: the network size)
+    net_size: tuple[int, int] | None = None      # (H, W) of the networks, the loss and the evaluation's input
+    steps: int | None = None
+
+
+ARMS = {
+    "baseline": Arm("the stage's training, rerun here"),
+    "offsets_2": Arm("sources t-2 and t+2", sources=(-2, 2)),
+    "loss_96x320": Arm("the photometric loss at the render size, the networks at 64 x 192", loss_size=(96, 320)),
+    "net_96x320_400": Arm("the networks at the render size, 400 steps (about the baseline's minutes)",
+                          net_size=(96, 320), steps=400),
+    "steps_3000": Arm("three times the steps (same schedule shape: lr x0.1 at 75 %)", steps=3000),
+}
+
+
+class NetworkSizeInputs(Dataset):
+    """Snippets loaded at the loss size whose network inputs (``image_aug``) are area-resized to the
+    network size: the loss sees ``image`` and ``K`` at the loss size, the depth and pose networks
+    the same frames as the baseline's (up to the resize order)."""
+
+    def __init__(self, base, size: tuple[int, int]):
+        self.base, self.size = base, size
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.base.set_epoch(epoch)
+
+    def __getitem__(self, i: int) -> dict:
+        sample = dict(self.base[i])
+        sample["image_aug"] = F.interpolate(sample["image_aug"], size=self.size, mode="area")
+        return sample
+
+
+def _sized(params, size: tuple[int, int]):
+    return params.model_copy(update={"data": params.data.model_copy(update={"height": size[0], "width": size[1]})})
+
+
+def _val_curve(run_dir: Path) -> list[list[float]]:
+    """(step, AbsRel) of the training-drive validation that ``fit`` logged (dvclive)."""
+    path = run_dir / "dvclive/plots/metrics/val/abs_rel.tsv"
+    if not path.is_file():
+        return []
+    rows = [line.split("\t") for line in path.read_text().splitlines()[1:] if line.strip()]
+    return [[int(step), round(float(value), 4)] for step, value in rows]
+
+
+def train_arm(params, name: str, arm: Arm) -> dict:
+    if arm.net_size is not None:
+        params = _sized(params, arm.net_size)
+    cfg = params.ch4
+    train = cfg.train.model_copy(update={"max_steps": arm.steps} if arm.steps else {})
+    cfg = cfg.model_copy(update={"train": train})
+    spec = SnippetSpec(f"ch4_{name}", inputs=(0,), targets=(0,), sources={0: arm.sources})
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(params.seed)
+    model = ch4.build_model(cfg)
+    if arm.loss_size is None:
+        dataset = ch4.training_set(params, cfg, spec)
+    else:
+        dataset = NetworkSizeInputs(ch4.training_set(_sized(params, arm.loss_size), cfg, spec),
+                                    (params.data.height, params.data.width))
+    loss = family_loss(model, Objective(spec, ObjectiveOptions.from_config(cfg.loss), cfg.precision,
+                                        cfg.automask_warmup))
+    run_dir = RUNS / name
+    minutes = bounds._train(model, loss, dataset, cfg, run_dir, params.seed, on_step_start=loss.at_step,
+                            scheduler_factory=bounds._schedule(cfg), validate=ch4.TrainValidation(params),
+                            validate_every=cfg.train.checkpoint_every)
+    timing = json.loads((run_dir / "bench_minutes.json").read_text())
+    return {"doc": arm.doc, "sources": list(arm.sources),
+            "net_size": [params.data.height, params.data.width],
+            "loss_size": list(arm.loss_size or (params.data.height, params.data.width)),
+            "steps": train.max_steps, "lr": train.lr, "snippets": len(dataset), "train_minutes": minutes,
+            "s_per_step": round(60 * minutes / train.max_steps, 3), "timing_note": timing.get("note", ""),
+            "val_abs_rel": _val_curve(run_dir), **bounds._scores(model, run_dir, params, name)}
+
+
+def objective_checks(params) -> dict:
+    out = {}
+    for h, w in ((params.data.height, params.data.width), (params.synth.kitti.height, params.synth.kitti.width)):
+        frames = bounds.FramesWithDepth(params.data.root("kitti"), h, w)
+        index = split_index(frames, TRAIN_SPLIT, CH4)
+        for n in CHECK_OFFSETS:
+            out[f"{h}x{w}/t±{n}"] = bounds.objective_check(params, frames, index, offset=n)
+    return out
+
+
+def run(cfg, timeit) -> dict:
+    params = load_params("params.yaml")
+    if params.preset != "cpu":
+        raise SystemExit(f"ch4_objective_levers: run it on the cpu preset (params.yaml is {params.preset!r})")
+    committed = Path("results/ch4/metrics/monodepth2.json")
+    start = time.perf_counter()
+    checks = objective_checks(params)
+    check_minutes = round((time.perf_counter() - start) / 60, 2)
+    return {
+        "objective_check": checks,
+        "objective_check_minutes": check_minutes,
+        "arms": {name: train_arm(params, name, arm) for name, arm in ARMS.items()},
+        "committed_baseline_abs_rel": json.loads(committed.read_text())["all"]["abs_rel"] if committed.is_file()
+        else math.nan,
+        "bar_abs_rel": 0.15,
+    }
