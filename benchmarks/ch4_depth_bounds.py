@@ -121,8 +121,8 @@ def _relative_poses(views: list[dict]) -> torch.Tensor:
 def objective_check(params, frames: KittiFrames, index: list[tuple[str, int]], offset: int = 1) -> dict:
     """Part 1: the per-pixel photometric error of each depth map, warped with the true poses from
     the sources t - ``offset`` and t + ``offset``, at the size of ``frames``."""
-    left = [(s, f) for s, f in index if parse_sequence(s)[1] == 2 and
-            {f - offset, f + offset} <= set(frames.frames(s))]
+    available = {s: set(frames.frames(s)) for s in {s for s, _ in index}}   # each drive's frame ids, read once
+    left = [(s, f) for s, f in index if parse_sequence(s)[1] == 2 and {f - offset, f + offset} <= available[s]]
     chosen = [left[i] for i in np.linspace(0, len(left) - 1, min(N_SNIPPETS, len(left))).round().astype(int)]
     items = [(seq, f, [frames(seq, f + o) for o in (-offset, 0, offset)]) for seq, f in chosen]
     # the prior: the per-pixel median over every training frame's true depth (sky left out)

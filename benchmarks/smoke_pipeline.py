@@ -27,14 +27,15 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNNING = re.compile(r"^Running stage '([^']+)'")
 
 
-def copy_tree(dest: Path) -> None:
-    """The files a fresh clone would have, less every result (the bench JSONs are notebook inputs)."""
+def copy_tree(dest: Path, with_results: bool = False) -> None:
+    """The files a fresh clone would have, less every result (the bench JSONs are notebook inputs)
+    unless ``with_results`` (then ``dvc.lock`` and the committed results too: the committed tree)."""
     files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
                            cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
     for rel in filter(None, files):
         src = ROOT / rel
-        is_result = rel.startswith("results/") and not rel.startswith("results/bench/")
-        if src.is_file() and not is_result and rel != "dvc.lock":
+        is_result = rel == "dvc.lock" or (rel.startswith("results/") and not rel.startswith("results/bench/"))
+        if src.is_file() and (with_results or not is_result):
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dest / rel)
 

@@ -8,7 +8,6 @@ reads the chapter's whole section to describe the variants). Nothing is run or t
 """
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +16,8 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from smoke_pipeline import copy_tree  # noqa: E402  (the files a fresh clone has)
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]   # hang guard: ~15 s per dvc status here
 
 CASES = {
@@ -30,16 +31,12 @@ CASES = {
 
 @pytest.fixture(scope="module")
 def committed_tree(tmp_path_factory):
-    """The tracked (and not ignored) files, dvc.lock and results included, in a fresh git repo."""
+    """The committed tree (dvc.lock and results included) in a fresh git repo, and the stages whose
+    params ``dvc status`` already finds changed there."""
     dest = tmp_path_factory.mktemp("tree")
-    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
-                           cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
-    for rel in filter(None, files):
-        if (ROOT / rel).is_file():
-            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / rel, dest / rel)
+    copy_tree(dest, with_results=True)
     subprocess.run(["git", "init", "-q"], cwd=dest, check=True)
-    return dest
+    return dest, _params_changed(dest)
 
 
 def _params_changed(repo: Path) -> set[str]:
@@ -64,14 +61,14 @@ def _set(params: dict, dotted: str, value) -> None:
 
 @pytest.mark.parametrize("key", sorted(CASES))
 def test_one_variant_key_makes_only_that_variants_stages_stale(committed_tree, key):
+    tree, before = committed_tree
     value, expected = CASES[key]
-    params_file = committed_tree / "params.yaml"
+    params_file = tree / "params.yaml"
     original = params_file.read_text()
-    before = _params_changed(committed_tree)
     params = yaml.safe_load(original)
     _set(params, key, value)
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     try:
-        assert _params_changed(committed_tree) - before == expected
+        assert _params_changed(tree) - before == expected
     finally:
         params_file.write_text(original)
