@@ -533,9 +533,10 @@ stages:
           cache: false
 
   # Chapter 4's instance-aware study (depthcast.experiments.ch4_instance): the frozen instance
-  # segmenter (Mask R-CNN from scratch on the renderer's labels; its mask quality), then ours
-  # (= ablation A7), A1-A6, Insta-DM- and ManyDepth-style, all trained on ch4.instance.train's
-  # budget and evaluated like the baseline; ours/A6 and Insta-DM also on the objects' true motion.
+  # segmenter (Mask R-CNN from scratch on the renderer's labels; its mask quality), then every entry
+  # of ch4.variants (ours = ablation A7, A1-A6, Insta-DM- and ManyDepth-style), all trained on
+  # ch4.instance.train's budget and evaluated like the baseline; ours/A6 and Insta-DM also on the
+  # objects' true motion. Each stage reads its own entry: adding a row to tab:ablations is adding one.
   train_ch4_segmenter:
     cmd: python -m depthcast ch4-segmenter
     deps:
@@ -575,9 +576,9 @@ stages:
   # then add runs/ch4_segmenter to their deps (left out so that the default, the renderer's
   # masks, does not retrain nine models whenever the segmenter changes).
   train_ch4_instance:
-    foreach: [ours, A1, A2, A3, A4, A5, A6, insta_dm, manydepth]
+    foreach: ${ch4.variants}
     do:
-      cmd: python -m depthcast train ch4_instance ${item}
+      cmd: python -m depthcast train ch4_instance ${key}
       deps:
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
@@ -628,8 +629,9 @@ stages:
         - ch4.threads
         - ch4.augment
         - ch4.instance
+        - ch4.variants.${key}
       outs:
-        - runs/ch4/${item}:
+        - runs/ch4/${key}:
             persist: true
 
   evaluate_ch4_instance:
@@ -693,6 +695,7 @@ stages:
         - data.width
         - eval
         - ch4.instance
+        - ch4.variants.${item}
       metrics:
         - results/ch4/metrics/${key}.json:
             cache: false
@@ -755,6 +758,7 @@ stages:
         - data.width
         - eval.max_depth
         - ch4.instance
+        - ch4.variants.${item}
       metrics:
         - results/ch4/object_poses/${item}.json:
             cache: false
@@ -818,6 +822,7 @@ stages:
         - data.width
         - eval.max_depth
         - ch4.instance
+        - ch4.variants.${item}
       metrics:
         - results/ch4/diagnosis/${item}.json:
             cache: false

@@ -413,6 +413,61 @@ ch4:
         num_workers: 0
         device: cpu
         deterministic: true
+  variants:
+    ours:
+      family: instance_depth
+      ego_level: 4
+      shared_backbone: true
+      piecewise: true
+      pyramid: larger
+    A1:
+      family: instance_depth
+      ego_level: 32
+      shared_backbone: false
+      piecewise: false
+      pyramid: resnet
+    A2:
+      family: instance_depth
+      ego_level: 16
+      shared_backbone: false
+      piecewise: false
+      pyramid: base
+    A3:
+      family: instance_depth
+      ego_level: 8
+      shared_backbone: false
+      piecewise: false
+      pyramid: base
+    A4:
+      family: instance_depth
+      ego_level: 4
+      shared_backbone: false
+      piecewise: false
+      pyramid: base
+    A5:
+      family: instance_depth
+      ego_level: 4
+      shared_backbone: true
+      piecewise: false
+      pyramid: base
+    A6:
+      family: instance_depth
+      ego_level: 4
+      shared_backbone: true
+      piecewise: true
+      pyramid: base
+    insta_dm:
+      family: insta_dm
+      ego_level: null
+      shared_backbone: null
+      piecewise: null
+      pyramid: null
+    manydepth:
+      family: manydepth
+      ego_level: null
+      shared_backbone: null
+      piecewise: null
+      pyramid: null
 ch5:
   context: 4
   model:

@@ -63,7 +63,6 @@ from depthcast.report.tables import (MEASURED, SOURCE, THESIS, label_to_name, lo
 with warnings.catch_warnings():  # tqdm.auto's notice (through timm) that the kernel has no widgets
     warnings.simplefilter("ignore")
     from depthcast.experiments.ch4_instance import OURS_VARIANT, ours_options
-    from depthcast.models.instance_depth import VARIANTS
 
 params = load_params(params_path)
 apply_style()
@@ -95,7 +94,9 @@ MODELS = {"monodepth2": f"Monodepth2-style ({INIT})",
           "train_mean": "train-set mean (metric, no scaling)"}
 # the instance study (A7 is the same run as ours, evaluated under both names)
 INSTANCE = {"ours": f"Ours (= {OURS_VARIANT})", "insta_dm": "Insta-DM-style", "manydepth": "ManyDepth-style"}
-ABLATIONS = tuple(VARIANTS)
+# the ablations: the instance_depth entries of ch4.variants, ours last under its ablation name
+ABLATIONS = (*(k for k, v in params.ch4.variants.items() if v.family == "instance_depth" and k != "ours"),
+             OURS_VARIANT)
 NAMES = {**INSTANCE, "monodepth2": "Monodepth2-style", **{a: a for a in ABLATIONS}}
 metrics = {m: read_json(f"{CHAPTER}/metrics/{m}.json") for m in (*MODELS, *INSTANCE, *ABLATIONS)}
 
@@ -130,7 +131,7 @@ if len(set(n_images.values())) > 1:
 
 
 def describe(name: str) -> dict[str, str]:
-    """The descriptive columns of tab:ablations for ``name`` (A1..A7, ours), from the params and VARIANTS."""
+    """The descriptive columns of tab:ablations for ``name`` (A1..A7, ours), from the params."""
     o = ours_options(p4, name)
     f = o.fpn
     backbone = f"{f.backbone} ({'crops-pretrained' if f.weights else 'from scratch'}) + BiFPN {f.channels}×{f.repeats}"
@@ -250,9 +251,9 @@ table(pd.DataFrame(delta_rows), "tab:ch4_staticVSdynamic_deltas",
 # %% [markdown]
 # ## tab:ablations — what each part contributes
 #
-# A1–A7 are defined in `models/instance_depth.VARIANTS` on the preset's base model; the
-# descriptive columns are derived from the params (`ch4.instance.ours`, `resnet_fpn`,
-# `larger_fpn`). In the `cpu` preset the base backbone is the crops-pretrained ResNet-18 (the
+# A1–A7 are the entries of `ch4.variants` (A7 is `ours`) on the preset's base model; the
+# descriptive columns are derived from the params (`ch4.variants`, `ch4.instance.ours`,
+# `resnet_fpn`, `larger_fpn`). In the `cpu` preset the base backbone is the crops-pretrained ResNet-18 (the
 # only pre-trained encoder here), so A1 differs from A2–A4 only in reading the ego pose from the
 # last stage (P32, the thesis's "Layer5"), and A7's "larger backbone" is the same ResNet-18 under
 # a wider, deeper BiFPN, where the thesis uses EfficientNet-b5 (A2–A6) and -b6 (A7). A1–A4 have a

@@ -12,13 +12,15 @@ import numpy as np
 import pytest
 import torch
 
+from depthcast.config import preset
+from depthcast.experiments.ch4_instance import ConfigurationError, ours_options
 from depthcast.experiments.ch4_segmenter import collate, decode_instances, loss_fn
 from depthcast.geometry import instance_warp, inverse_warp
 from depthcast.geometry.warp import sample_image
 from depthcast.models.fpn import FeaturePyramid, FPNOptions
 from depthcast.models.insta_dm import InstaDMModel, InstaDMOptions, gather_matched, match_instances
-from depthcast.models.instance_depth import (VARIANTS, InstanceDepthModel, InstanceDepthOptions, mask_boxes,
-                                             pad_instances, variant_options, warp_masks)
+from depthcast.models.instance_depth import (InstanceDepthModel, InstanceDepthOptions, mask_boxes, pad_instances,
+                                             warp_masks)
 from depthcast.models.instance_pose import (DepthHead, EgoPoseHead, InstancePoseHead, InstancePoseOptions,
                                             pose_vectors_to_matrices)
 from depthcast.models.instance_segmenter import (SegmenterOptions, build_segmenter, disjoint_masks, evaluate_masks,
@@ -182,9 +184,20 @@ def test_instance_depth_model_outputs_feed_instance_warp(B, N):
         assert [tuple(d.shape) for d in model.depth_outputs(target)] == [tuple(d.shape) for d in out.disps]
 
 
-@pytest.mark.parametrize("name", sorted(VARIANTS))
+def _study_with_tiny_base():
+    """The cpu preset's chapter 4 with the tiny base model, A1's pyramid a test ResNet, A7's a test BYOBNet."""
+    ch4 = preset("cpu").ch4
+    base = dataclasses.asdict(tiny_options())
+    base["fpn"], base["pose_fpn"] = dict(base["fpn"]), None
+    base["decoder_channels"] = list(base["decoder_channels"])
+    inst = ch4.instance.model_copy(update=dict(ours=base, resnet_fpn=dict(backbone="test_resnet"),
+                                               larger_fpn=dict(backbone="test_byobnet")))
+    return ch4.model_copy(update=dict(instance=inst))
+
+
+@pytest.mark.parametrize("name", ["ours", "A1", "A2", "A3", "A4", "A5", "A6", "A7"])
 def test_every_ablation_builds_and_runs(name):
-    opts = variant_options(tiny_options(), name, resnet="test_resnet", larger="test_byobnet")
+    opts = ours_options(_study_with_tiny_base(), name)
     model = InstanceDepthModel(opts).eval()
     boxes, valid = boxes_and_valid(1, 2)
     with torch.no_grad():
@@ -193,9 +206,19 @@ def test_every_ablation_builds_and_runs(name):
     assert (model.pose_fpn is None) == opts.shared_backbone and (model.instance_head is None) == (not opts.piecewise)
     if not opts.piecewise:  # rigid-scene variants: identity instance poses, i.e. inverse_warp
         torch.testing.assert_close(out.instance_poses, torch.eye(4).expand(1, 2, 2, 4, 4))
-    expected = {"A1": "test_resnet", "A7": "test_byobnet"}.get(name, "test_efficientnet")
+    expected = {"A1": "test_resnet", "A7": "test_byobnet", "ours": "test_byobnet"}.get(name, "test_efficientnet")
     assert model.depth_fpn.options.backbone == expected
     assert {"A1": 32, "A2": 16, "A3": 8}.get(name, 4) == opts.ego_level
+    assert opts.shared_backbone == (name in ("A5", "A6", "A7", "ours"))
+    assert opts.piecewise == (name in ("A6", "A7", "ours"))
+
+
+def test_an_unknown_or_non_instance_variant_is_refused():
+    ch4 = _study_with_tiny_base()
+    with pytest.raises(ConfigurationError, match="unknown chapter-4 instance-study model 'A8'.*ch4.variants"):
+        ours_options(ch4, "A8")
+    with pytest.raises(ConfigurationError, match="ch4.variants.insta_dm is of family insta_dm, not instance_depth"):
+        ours_options(ch4, "insta_dm")
 
 
 def test_options_from_mapping():

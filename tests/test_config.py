@@ -60,6 +60,14 @@ def _cpu_with(dotted: str, value):
         ("ch4.instance.manydepth.binning", "log", "ch4.instance.manydepth.binning: Input should be 'linear' or"),
         ("ch4.instance.segmenter.train.lr", 0, "ch4.instance.segmenter.train.lr: Input should be greater than 0"),
         ("ch4.instance.segmenter.model", {"fpn_chanels": 8}, "ch4.instance.segmenter.model.fpn_chanels: unknown key"),
+        # the instance study's variants: typed switches that apply to their family only
+        ("ch4.variants.A6.piecewise", "yes", "ch4.variants.A6.piecewise: Input should be a valid boolean"),
+        ("ch4.variants.A6.pyramid", "huge", "ch4.variants.A6.pyramid: Input should be 'base', 'resnet' or 'larger'"),
+        ("ch4.variants.A6.piecewise", None, "ch4.variants.A6: an instance_depth variant sets piecewise"),
+        ("ch4.variants.insta_dm.ego_level", 4, "ch4.variants.insta_dm: insta_dm has none of the instance_depth switches"),
+        ("ch4.variants.A 6", dict(family="manydepth", ego_level=None, shared_backbone=None, piecewise=None, pyramid=None),
+         "ch4.variants.A 6.[key]: String should match pattern"),
+        ("ch4.variants.ours", KeyError, "ch4: variants: 'ours' (the thesis's full model, A7) must be an instance_depth"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):

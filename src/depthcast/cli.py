@@ -342,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
     p.add_argument("chapter", choices=["ch4", "ch4_instance", "ch5", "ch6"],
-                   help="ch4: the Monodepth2-style baseline; ch4_instance: ours, A1-A6, insta_dm, manydepth; "
+                   help="ch4: the Monodepth2-style baseline; ch4_instance: a key of ch4.variants; "
                         "ch5: a key of ch5.variants; ch6: a key of ch6.variants")
     p.add_argument("model")
     p = command("ch5-pose", _ch5_pose, "stage: train a tab:pose model on odometry 00-08 into runs/ch5/pose_MODEL, "

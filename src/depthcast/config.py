@@ -224,8 +224,40 @@ class PretrainConfig(Section):
     train: TrainConfig
 
 
+class Ch4VariantConfig(Section):
+    """One trained model of chapter 4's instance study.
+
+    ``family``: ``instance_depth`` (ours and the ablations A1-A6 of tab:ablations,
+    ``models.instance_depth``), ``insta_dm`` or ``manydepth`` (the comparisons; their sizes are
+    ``ch4.instance.insta_dm`` / ``manydepth``). The switches of tab:ablations apply to
+    ``instance_depth`` only (null for the others): ``ego_level``, the pyramid level (stride) the
+    ego pose is read from (32 = the backbone's last stage, A1); ``shared_backbone``, one backbone
+    for depth and pose (A5 on); ``piecewise``, a rigid pose per instance (A6 on); ``pyramid``,
+    ``base`` (``ch4.instance.ours.fpn``), ``resnet`` (A1, overridden by ``ch4.instance.resnet_fpn``)
+    or ``larger`` (A7 = ours, ``ch4.instance.larger_fpn``).
+    """
+
+    family: Literal["instance_depth", "insta_dm", "manydepth"]
+    ego_level: Literal[4, 8, 16, 32] | None
+    shared_backbone: bool | None
+    piecewise: bool | None
+    pyramid: Literal["base", "resnet", "larger"] | None
+
+    @model_validator(mode="after")
+    def _switches_apply(self) -> "Ch4VariantConfig":
+        switches = {k: getattr(self, k) for k in ("ego_level", "shared_backbone", "piecewise", "pyramid")}
+        if self.family == "instance_depth":
+            unset = [k for k, v in switches.items() if v is None]
+            if unset:
+                raise ValueError(f"an instance_depth variant sets {', '.join(unset)}")
+        elif any(v is not None for v in switches.values()):
+            raise ValueError(f"{self.family} has none of the instance_depth switches: set "
+                             f"{', '.join(k for k, v in switches.items() if v is not None)} to null")
+        return self
+
+
 class Ch4Config(Section):
-    """Chapter 4: the Monodepth2-style baseline (and, later, the instance-aware method)."""
+    """Chapter 4: the Monodepth2-style baseline and the instance-aware study."""
 
     model: DepthNetConfig
     loss: ObjectiveConfig
@@ -237,6 +269,15 @@ class Ch4Config(Section):
     augment: bool                        # flip + colour jitter (thesis p = 0.5 / p = 1)
     automask_warmup: NonNegativeInt      # first steps without the auto-mask (0 = the thesis's objective throughout)
     instance: Ch4InstanceConfig
+    # the instance study's trained models (tab:ablations, tab:results, tab:staticVSdynamic), each a
+    # stage of its own (dvc.yaml foreach): adding a row is adding an entry
+    variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch4VariantConfig]
+
+    @model_validator(mode="after")
+    def _ours_is_a_variant(self) -> "Ch4Config":
+        if "ours" not in self.variants or self.variants["ours"].family != "instance_depth":
+            raise ValueError("variants: 'ours' (the thesis's full model, A7) must be an instance_depth entry")
+        return self
 
 
 class _OptionMap(TypedDict, total=False):
@@ -951,7 +992,7 @@ def _ch4(name: str) -> dict:
                      num_workers=0, device="cpu", deterministic=True)
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
-                    instance=_ch4_instance(name))
+                    instance=_ch4_instance(name), variants=_ch4_variants())
     if name == "cpu":
         # the depth-kit study (benchmarks/ch4_convergence.py, results/bench/ch4_convergence.json,
         # AbsRel on training drives): the detailed world (0.22 vs 0.26 smooth at 600 steps of batch
@@ -966,13 +1007,33 @@ def _ch4(name: str) -> dict:
         # (depthkit/common.Objective); 100 unmasked steps are twice what it needed in a probe
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
-                    instance=_ch4_instance(name))
+                    instance=_ch4_instance(name), variants=_ch4_variants())
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
     return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", threads=8, stereo=False,
-                lr_decay_at=15 / 40, augment=True, automask_warmup=0, instance=_ch4_instance(name))
+                lr_decay_at=15 / 40, augment=True, automask_warmup=0, instance=_ch4_instance(name),
+                variants=_ch4_variants())
+
+
+def _ch4_variants() -> dict:
+    """tab:ablations' A1-A6 and ours (= A7), then the comparisons of tab:results (the same in every preset)."""
+    none = dict(ego_level=None, shared_backbone=None, piecewise=None, pyramid=None)
+
+    def ablation(ego_level, shared_backbone, piecewise, pyramid="base"):
+        return dict(family="instance_depth", ego_level=ego_level, shared_backbone=shared_backbone,
+                    piecewise=piecewise, pyramid=pyramid)
+
+    return {"ours": ablation(4, True, True, "larger"),
+            "A1": ablation(32, False, False, "resnet"),   # a ResNet backbone, the ego pose from its last stage
+            "A2": ablation(16, False, False),
+            "A3": ablation(8, False, False),
+            "A4": ablation(4, False, False),
+            "A5": ablation(4, True, False),                # one backbone for depth and pose
+            "A6": ablation(4, True, True),                 # + a rigid pose per instance
+            "insta_dm": dict(family="insta_dm", **none),
+            "manydepth": dict(family="manydepth", **none)}
 
 
 def _ch4_instance(name: str) -> dict:

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from depthcast.config import Ch4Config, Params
+from depthcast.config import Ch4Config, Ch4VariantConfig, Params
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, parse_sequence, sequence_name, split_index
 from depthcast.data.sequences import CH4, SnippetAugment, SnippetDataset
@@ -50,19 +50,19 @@ from depthcast.depthkit.validation import TrainValidation, family_predictor
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions
-from depthcast.models.instance_depth import VARIANTS, InstanceDepthModel, InstanceDepthOptions, variant_options
+from depthcast.models.instance_depth import InstanceDepthModel, InstanceDepthOptions
 from depthcast.models.insta_dm import InstaDMModel, InstaDMOptions
 from depthcast.models.manydepth import ManyDepthModel, ManyDepthOptions
 from depthcast.models.registry import DepthModel
 from depthcast.training import RAW_WEIGHTS_NAME, WEIGHTS_NAME, fit
 
-__all__ = ["INSTANCE_ID_BASE", "MODELS", "OURS_VARIANT", "ConfigurationError", "InstanceKittiFrames", "Instances",
-           "build_model", "instances_from_ids", "load_trained", "make_loss", "ours_options", "train", "training_set"]
+__all__ = ["INSTANCE_ID_BASE", "OURS_VARIANT", "ConfigurationError", "InstanceKittiFrames", "Instances",
+           "build_model", "instances_from_ids", "load_trained", "make_loss", "ours_options", "train", "training_set",
+           "variant"]
 
 RUNS = Path("runs/ch4")
 #: ``ours`` is the full model of tab:results, the ablation A7 (EfficientNet-b6 in the thesis)
 OURS_VARIANT = "A7"
-MODELS = ("ours", "insta_dm", "manydepth", *(v for v in VARIANTS if v != OURS_VARIANT))
 EMA_NAME = WEIGHTS_NAME                 # fit writes the averaged weights as *the* model
 RAW_NAME = RAW_WEIGHTS_NAME             # and the raw ones beside them
 MODEL_INFO = "model.json"               # which model a run dir holds (read by the loader)
@@ -102,35 +102,47 @@ def training_set(params: Params, cfg: Ch4Config, with_instances: bool = True) ->
 
 
 # ---------------------------------------------------------------------------------- the models
+def variant(cfg: Ch4Config, name: str) -> Ch4VariantConfig:
+    """The ``ch4.variants`` entry of ``name`` (``A7`` is ``ours``); an unknown name is refused."""
+    key = "ours" if name == OURS_VARIANT else name
+    if key not in cfg.variants:
+        raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of "
+                                 f"{', '.join(cfg.variants)} (params ch4.variants)")
+    return cfg.variants[key]
+
+
 def ours_options(cfg: Ch4Config, name: str) -> InstanceDepthOptions:
-    """The options of ``ours`` (= A7) or ablation ``A1`` .. ``A7`` on the preset's base."""
-    inst = cfg.instance
+    """The options of an ``instance_depth`` variant (``ours`` = A7, ``A1`` .. ``A6``): the switches of
+    ``ch4.variants.<name>`` on the preset's base ``ch4.instance.ours``."""
+    inst, v = cfg.instance, variant(cfg, name)
+    if v.family != "instance_depth":
+        raise ConfigurationError(f"ch4.variants.{name} is of family {v.family}, not instance_depth")
     try:
         base = InstanceDepthOptions.from_mapping(inst.ours)
     except (TypeError, ValueError) as err:
         raise ConfigurationError(f"ch4.instance.ours: {err}") from None
-    variant = OURS_VARIANT if name == "ours" else name
-    options = variant_options(base, variant)
+    options = dataclasses.replace(base, ego_level=v.ego_level, shared_backbone=v.shared_backbone,
+                                  piecewise=v.piecewise)
     # the preset names what "a ResNet backbone" (A1) and "a larger backbone" (A7) are: overrides
-    # of the base pyramid's options (backbone, weights, channels, repeats)
-    over = {"A1": inst.resnet_fpn, "A7": inst.larger_fpn}.get(variant)
+    # of the base pyramid's options (backbone, weights, channels, repeats); the pose pyramid goes
+    # with the base one
+    over = {"base": None, "resnet": ("resnet_fpn", inst.resnet_fpn), "larger": ("larger_fpn", inst.larger_fpn)}[v.pyramid]
     if over is not None:
+        section, fields = over
         try:
-            options = dataclasses.replace(options, fpn=dataclasses.replace(base.fpn, **over), pose_fpn=None)
+            options = dataclasses.replace(options, fpn=dataclasses.replace(base.fpn, **fields), pose_fpn=None)
         except TypeError as err:
-            raise ConfigurationError(f"ch4.instance.{'resnet' if variant == 'A1' else 'larger'}_fpn: {err}") from None
+            raise ConfigurationError(f"ch4.instance.{section}: {err}") from None
     return options
 
 
 def build_model(cfg: Ch4Config, name: str) -> nn.Module:
-    inst = cfg.instance
-    if name == "insta_dm":
+    inst, family = cfg.instance, variant(cfg, name).family
+    if family == "insta_dm":
         return InstaDMModel(InstaDMOptions.from_mapping(inst.insta_dm))
-    if name == "manydepth":
+    if family == "manydepth":
         return ManyDepthModel(ManyDepthOptions.from_mapping(inst.manydepth))
-    if name == "ours" or name in VARIANTS:
-        return InstanceDepthModel(ours_options(cfg, name))
-    raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of {', '.join(MODELS)}")
+    return InstanceDepthModel(ours_options(cfg, name))
 
 
 def make_loss(model: nn.Module, cfg: Ch4Config, segment=None) -> FamilyLoss:
@@ -149,10 +161,12 @@ def make_loss(model: nn.Module, cfg: Ch4Config, segment=None) -> FamilyLoss:
 
 # ---------------------------------------------------------------------------------- training
 def train(params: Params, name: str, run_dir: Path | None = None, validate_every: int | None = None) -> dict[str, Any]:
-    """Train ``name`` (``ours``, ``insta_dm``, ``manydepth``, ``A1`` .. ``A6``) into ``runs/ch4/<name>``."""
+    """Train ``name``, an entry of ``ch4.variants`` (``ours``, ``A1`` .. ``A6``, ``insta_dm``, ``manydepth``
+    in the presets), into ``runs/ch4/<name>``."""
     cfg = params.ch4
-    if name not in MODELS:
-        raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of {', '.join(MODELS)}")
+    if name == OURS_VARIANT or name not in cfg.variants:   # A7 is evaluated from ours's run, not trained apart
+        raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of "
+                                 f"{', '.join(cfg.variants)} (params ch4.variants)")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)
     model = build_model(cfg, name)

@@ -9,10 +9,12 @@ frames, the instance pose head ROI-pools every proposal in every frame
 ``T_o^i`` per instance and source, the latter acting in the source camera frame (the thesis's
 order ``T_o^i T_s_t``, ``instance_pose_frame="source"``).
 
-Ablations of tab:ablations (:data:`VARIANTS`): A1 a ResNet backbone (ego pose from its last
-stage), A2-A4 the ego-pose input level P16/P8/P4, all with a separate pose backbone and rigid
-scene; A5 depth and pose share one backbone, still rigid; A6 adds the piece-wise rigid instance
-poses; A7 is A6 with a larger backbone.
+The ablations of tab:ablations are options of this model (``ego_level``, ``shared_backbone``,
+``piecewise``, the pyramid), set per entry of ``ch4.variants`` in params.yaml
+(:func:`depthcast.experiments.ch4_instance.ours_options`): A1 a ResNet backbone (ego pose from
+its last stage), A2-A4 the ego-pose input level P16/P8/P4, all with a separate pose backbone and
+rigid scene; A5 depth and pose share one backbone, still rigid; A6 adds the piece-wise rigid
+instance poses; A7 (= ours) is A6 with a larger backbone.
 
 A variable number of instances per image is padded to ``N`` (at most ``max_instances``) with a
 validity mask (:func:`pad_instances`); padded instances get the identity pose and an empty mask.
@@ -66,35 +68,6 @@ class InstanceDepthOptions:
         if unknown:
             raise ValueError(f"unknown instance-depth option(s): {', '.join(sorted(unknown))}")
         return cls(**v)
-
-
-#: tab:ablations as overrides of a base configuration. ``{resnet}`` and ``{larger}`` stand for the
-#: preset's ResNet and larger backbones (paper: resnet18, efficientnet_b6; base efficientnet_b5).
-VARIANTS: dict[str, dict[str, Any]] = {
-    "A1": dict(backbone="{resnet}", ego_level=32, shared_backbone=False, piecewise=False),
-    "A2": dict(ego_level=16, shared_backbone=False, piecewise=False),
-    "A3": dict(ego_level=8, shared_backbone=False, piecewise=False),
-    "A4": dict(ego_level=4, shared_backbone=False, piecewise=False),
-    "A5": dict(ego_level=4, shared_backbone=True, piecewise=False),
-    "A6": dict(ego_level=4, shared_backbone=True, piecewise=True),
-    "A7": dict(backbone="{larger}", ego_level=4, shared_backbone=True, piecewise=True),
-}
-
-
-def variant_options(base: InstanceDepthOptions, name: str, resnet: str = "resnet18",
-                    larger: str = "efficientnet_b6") -> InstanceDepthOptions:
-    """The options of ablation ``name`` (``A1`` .. ``A7``) on top of ``base``."""
-    if name not in VARIANTS:
-        raise ValueError(f"unknown ablation {name!r}; known: {', '.join(VARIANTS)}")
-    over = dict(VARIANTS[name])
-    backbone = over.pop("backbone", None)
-    out = dataclasses.replace(base, **over)
-    if backbone is not None:
-        backbone = backbone.format(resnet=resnet, larger=larger)
-        # a named backbone replaces the weights file too (it belongs to another architecture)
-        fpn = dataclasses.replace(out.fpn, backbone=backbone, weights=None)
-        out = dataclasses.replace(out, fpn=fpn, pose_fpn=None)
-    return out
 
 
 @dataclass
