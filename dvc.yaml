@@ -635,21 +635,11 @@ stages:
             persist: true
 
   evaluate_ch4_instance:
-    foreach:   # result name: run dir (A7 is ours)
-      ours: ours
-      A1: A1
-      A2: A2
-      A3: A3
-      A4: A4
-      A5: A5
-      A6: A6
-      A7: ours
-      insta_dm: insta_dm
-      manydepth: manydepth
+    foreach: ${ch4.variants}
     do:
       cmd: >-
         python -m depthcast evaluate --chapter ch4 --model ${key} --family ch4_instance
-        --run-dir runs/ch4/${item}
+        --run-dir runs/ch4/${key}
       deps:
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
@@ -688,14 +678,14 @@ stages:
         - src/depthcast/training/distributed.py
         - src/depthcast/training/loop.py
         - data/synth/kitti
-        - runs/ch4/${item}
+        - runs/ch4/${key}
       params:
         - data.kitti_root
         - data.height
         - data.width
         - eval
         - ch4.instance
-        - ch4.variants.${item}
+        - ch4.variants.${key}
       metrics:
         - results/ch4/metrics/${key}.json:
             cache: false
@@ -704,6 +694,66 @@ stages:
             cache: false
         - results/ch4/samples/${key}.npz:
             cache: false
+
+  # tab:ablations' A7 is ours: the same run, scored under the ablation's name
+  evaluate_ch4_A7:
+    cmd: >-
+      python -m depthcast evaluate --chapter ch4 --model A7 --family ch4_instance
+      --run-dir runs/ch4/ours
+    deps:
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/instance.py
+      - src/depthcast/depthkit/instances.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/experiments/ch4_instance.py
+      - src/depthcast/experiments/ch4_masks.py
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/models/insta_dm.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
+      - runs/ch4/ours
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch4.instance
+      - ch4.variants.ours
+    metrics:
+      - results/ch4/metrics/A7.json:
+          cache: false
+    outs:
+      - results/ch4/per_image/A7.csv:
+          cache: false
+      - results/ch4/samples/A7.npz:
+          cache: false
 
   # the instance poses against the renderer's true object motion (and against predicting none)
   object_poses_ch4:
