@@ -1451,6 +1451,7 @@ stages:
     cmd: python -m depthcast notebook ch5
     deps:
       - notebooks/ch5.py
+      - src/depthcast/bench.py
       - src/depthcast/claims
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
@@ -1461,6 +1462,7 @@ stages:
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
+      - src/depthcast/stage_times.py
       - data/reference/ch5
       - data/reference/ch4/tab_staticVSdynamic.csv
       - results/ch5/metrics/ours_500ms.json
@@ -1755,11 +1757,13 @@ stages:
     cmd: python -m depthcast notebook ch6
     deps:
       - notebooks/ch6.py
+      - src/depthcast/bench.py
       - src/depthcast/claims
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
+      - src/depthcast/stage_times.py
       - data/reference/ch6
       - results/ch6/metrics
       - results/ch6/per_image

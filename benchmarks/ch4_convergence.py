@@ -124,15 +124,20 @@ def _test_score(name: str, params, run: Path) -> dict:
 
 
 def collect(name: str, params, run: Path) -> dict | None:
-    """The run's curves, its seconds per step (median inside the loop, validation excluded) and,
-    once finished, its test score; None if it has not logged anything yet."""
+    """The run's curves, its seconds per step and, once finished, its test score; None if it has
+    not logged anything yet. Seconds per step: the median of the loop's logged rate for runs that
+    logged one (before the loop stopped writing measured speed into run folders), else the
+    finished run's wall time over its steps (validation included)."""
     metrics = run / "dvclive" / "plots" / "metrics"
-    rates = [v for _, v in _tsv(metrics / "train" / "samples_per_s.tsv")]
-    if not rates:
+    loss = _tsv(metrics / "train" / "loss.tsv")
+    if not loss:
         return None
     c = settings(name)
-    out = {**c, "loss": _tsv(metrics / "train" / "loss.tsv"),
-           "s_per_step": round(c["batch_size"] / statistics.median(rates), 3)}
+    rates = [v for _, v in _tsv(metrics / "train" / "samples_per_s.tsv")]
+    wall = run / "wall_seconds.txt"
+    s_per_step = (c["batch_size"] / statistics.median(rates) if rates else
+                  float(wall.read_text()) / loss[-1][0] if wall.is_file() else None)
+    out = {**c, "loss": loss, "s_per_step": None if s_per_step is None else round(s_per_step, 3)}
     for m in ("abs_rel", "rmse", "a1"):
         out[f"val_{m}"] = _tsv(metrics / "val" / f"{m}.tsv")
     finished = (run / ch4.WEIGHTS_NAME).is_file()
@@ -169,5 +174,5 @@ def run(cfg, timeit) -> dict:
             results[name] = found
     reference = ch4.TrainValidation(configured("detailed_world")[0]).constant_reference()
     return {"validation": "48 frames of the training drives, dense synthetic GT, Garg crop, median scaling",
-            "timing": "seconds per step inside the loop, two runs side by side on the two cores, one thread each",
+            "timing": "seconds per step (see collect), two runs side by side on the two cores, one thread each",
             "constant_reference": reference, "configs": results}

@@ -36,14 +36,15 @@
 # `ch5/metrics/*.json`, `ch5/samples/*.npz` (the chapter's evaluation stages), `ch5/intervals.csv`
 # (stage `intervals_ch5`: every bootstrap interval shown, from `ch5/per_image/*.csv`), `ch5/pose/*.json` (its ego-motion stage), `ch4/metrics/monodepth2.json` (the
 # non-forecasting baseline), and, for the figure's context frames, the KITTI root of
-# `params.data.kitti_root`. Training times come from `runs/ch5/*/train_time.json`. A missing
+# `params.data.kitti_root`. Training steps come from `runs/ch5/*/train_metrics.json`, training
+# times from `bench/stage_times_ch5.json` (what `dvc repro` recorded per stage). A missing
 # file is named where it is needed and its rows are left out.
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
 out_root = "results"
 results_root = "results"  # where the result files are read from
-runs_root = "runs"  # training runs (train_time.json, dvclive curves); optional
+runs_root = "runs"  # training runs (train_metrics.json, dvclive curves); optional
 
 # %%
 import json
@@ -68,6 +69,7 @@ from depthcast.metrics.depth import METRICS
 from depthcast.report.figures import apply_style, save_figure
 from depthcast.report.tables import (MEASURED, SOURCE, THESIS, label_to_name, load_reference, with_sources,
                                      write_table)
+from depthcast.stage_times import training_times
 
 params = load_params(params_path)
 apply_style()
@@ -169,8 +171,8 @@ ch5_leaves = list(leaves(params.ch5.model_dump()))
 ENCODERS = sorted({v for p, v in ch5_leaves if p and p[-1] in ("encoder", "pose_encoder") and isinstance(v, str)})
 INITS = sorted({v for p, v in ch5_leaves if isinstance(v, str) and v.endswith(".safetensors")})
 STEPS_PARAMS = sorted({v for p, v in ch5_leaves if p and p[-1] == "max_steps" and isinstance(v, int)})
-train_times = {p.parent.name: json.loads(p.read_text()) for p in sorted((RUNS / CHAPTER).glob("*/train_time.json"))}
-STEPS_RUN = sorted({int(t["steps"]) for t in train_times.values() if isinstance(t.get("steps"), (int, float))})
+train_times = training_times(CHAPTER, RUNS, Path(results_root) / "bench")
+STEPS_RUN = sorted({t["steps"] for t in train_times.values()})
 W_IN, H_IN = params.data.width, params.data.height
 ENC_TEXT = (f"{'/'.join(ENCODERS) + ' encoders' if ENCODERS else 'encoders'} "
             + (f"started from {', '.join(INITS)}" if INITS else "(no initial weights named in params ch5)"))
@@ -180,7 +182,7 @@ def span(values) -> str:
     return f"{values[0]}" if len(values) == 1 else f"{values[0]}–{values[-1]}"
 
 
-BUDGET_TEXT = (f"{span(STEPS_RUN)} training steps (runs/ch5/*/train_time.json)" if STEPS_RUN else
+BUDGET_TEXT = (f"{span(STEPS_RUN)} training steps (runs/ch5/*/train_metrics.json)" if STEPS_RUN else
                f"{span(STEPS_PARAMS)} training steps (params ch5)" if STEPS_PARAMS else
                "training steps not recorded on this machine")
 SETUP = f"synthetic KITTI-like world, input {W_IN}×{H_IN}, {ENC_TEXT}, {BUDGET_TEXT}"
@@ -777,22 +779,24 @@ if missing[fig_missing_from:]:
 # %% [markdown]
 # ## Training times and curves
 #
-# Wall time and steps of each chapter-5 training as its run recorded them
-# (`runs/ch5/<name>/train_time.json`: this invocation only, a resumed run counts what it
-# trained), and the training loss logged through dvclive where the run is on this machine.
+# Steps of each chapter-5 training (`runs/ch5/<name>/train_metrics.json`) and the wall time
+# `dvc repro` recorded for its stage (`results/bench/stage_times_ch5.json`: the whole command,
+# data loading included; the last invocation only, so a resumed run counts what it ran), and the
+# training loss logged through dvclive where the run is on this machine. Measured time is kept
+# out of the run folders so that their hashes in `dvc.lock` are reproducible.
 
 # %%
 if not train_times:
     note(f"No chapter-5 training runs under {RUNS / CHAPTER} on this machine (pull them from the DVC cache or "
          "run the training stages): times and curves skipped.")
 else:
-    tt_rows = [{"run": name, "seconds": t.get("seconds", np.nan), "minutes": t.get("seconds", np.nan) / 60,
-                "steps": t.get("steps", np.nan),
-                "s/step": (t["seconds"] / t["steps"]) if t.get("steps") and "seconds" in t else np.nan,
-                "torch threads": t.get("torch_threads", np.nan)} for name, t in train_times.items()]
+    tt_rows = [{"run": name, "stage minutes": t.get("minutes", np.nan), "steps": t["steps"],
+                "s/step": 60 * t["minutes"] / t["steps"] if "minutes" in t and t["steps"] else np.nan,
+                "recorded": t.get("date", "not run by dvc repro"), "torch threads": params.ch5.threads}
+               for name, t in train_times.items()]
     table(pd.DataFrame(tt_rows), "tab:ch5_train_times",
-          f"Training wall time per chapter-5 run on this machine ({SETUP}); thesis: 20 epochs on a GPU (no times "
-          "reported).")
+          f"Wall time of each chapter-5 training stage on this machine, as dvc repro recorded it ({SETUP}); "
+          "thesis: 20 epochs on a GPU (no times reported).")
     curves = {name: RUNS / CHAPTER / name / "dvclive/plots/metrics/train/loss.tsv" for name in train_times}
     curves = {name: pd.read_csv(p, sep="\t") for name, p in curves.items() if p.is_file()}
     if curves:

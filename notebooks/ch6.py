@@ -35,14 +35,15 @@
 # (the chapter-5 forecasters at 0.5 s), `ch4/{metrics,per_image}/` (chapter 4's method and
 # the ManyDepth-style model), `ch6/{metrics,per_image}/generalisation/` (the generalisation study)
 # and `ch6/intervals.csv` (stage `intervals_ch6`: every bootstrap interval shown, from those
-# per-image files). Training times come from `runs/ch6/*/train_time.json`. A missing file is
+# per-image files). Training steps come from `runs/ch6/*/train_metrics.json`, training times from
+# `bench/stage_times_ch6.json` (what `dvc repro` recorded per stage). A missing file is
 # named where it is needed and its rows are left out.
 
 # %% tags=["parameters"]
 params_path = "params.yaml"
 out_root = "results"
 results_root = "results"  # where the result files are read from
-runs_root = "runs"  # training runs (train_time.json); optional
+runs_root = "runs"  # training runs (train_metrics.json); optional
 
 # %%
 import json
@@ -61,6 +62,7 @@ from depthcast.evaluation.intervals import Comparison, Intervals, Sample
 from depthcast.metrics.depth import METRICS
 from depthcast.report.figures import apply_style, save_figure
 from depthcast.report.tables import SOURCE, label_to_name, load_reference, with_sources, write_table
+from depthcast.stage_times import training_times
 
 params = load_params(params_path)
 apply_style()
@@ -146,9 +148,9 @@ def fmt_iv(iv: Interval | None) -> str:
 
 # ----------------------------------------------------------------- the set-up, as the params say it
 net = params.ch6.model
-train_times = {p.parent.name: json.loads(p.read_text()) for p in sorted((RUNS / CHAPTER).glob("*/train_time.json"))}
-steps_run = sorted({int(t["steps"]) for t in train_times.values()})
-BUDGET = (f"{'/'.join(map(str, steps_run))} steps of batch {params.ch6.train.batch_size} (runs/ch6/*/train_time.json)"
+train_times = training_times(CHAPTER, RUNS, Path(results_root) / "bench")
+steps_run = sorted({t["steps"] for t in train_times.values()})
+BUDGET = (f"{'/'.join(map(str, steps_run))} steps of batch {params.ch6.train.batch_size} (runs/ch6/*/train_metrics.json)"
           if steps_run else f"{params.ch6.train.max_steps} steps of batch {params.ch6.train.batch_size} (params ch6)")
 SETUP = (f"synthetic KITTI-like world, input {params.data.width}×{params.data.height}, Swin of embedding "
          f"{net.embed_dim} and depths {net.depths} {'from ' + net.backbone_weights if net.backbone_weights else 'from scratch'}, "
@@ -447,7 +449,9 @@ else:
 
 # %%
 if train_times:
-    tt = pd.DataFrame([{"variant": k, "steps": v["steps"], "minutes": v["seconds"] / 60, "threads": v["torch_threads"]}
+    # the stage's wall time as dvc repro recorded it (results/bench/stage_times_ch6.json), not the run folder's
+    tt = pd.DataFrame([{"variant": k, "steps": v["steps"], "stage minutes": v.get("minutes", np.nan),
+                        "recorded": v.get("date", "not run by dvc repro"), "threads": params.ch6.threads}
                        for k, v in train_times.items()])
     display(HTML(tt.style.format(precision=2).hide(axis="index").set_uuid("ch6_train_time").to_html()))
 else:

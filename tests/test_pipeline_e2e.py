@@ -179,13 +179,10 @@ def test_notebook_reruns_give_identical_files(smoke_repo):
     assert "start_time" not in ipynb and "end_time" not in ipynb
 
 
-# what a training run folder holds that is measured speed, not a result (README "Reproducibility")
-TIMING_FILES = {"train_time.json", "dvclive/metrics.json", "dvclive/plots/metrics/train/samples_per_s.tsv"}
-
-
 def test_a_fresh_copy_trains_the_same_weights(smoke_repo, tmp_path):
     """A second fresh copy, from nothing, renders the same KITTI world and trains the baseline to the
-    same bytes; only the files that hold measured speed differ (issue 19 item 3)."""
+    same bytes, every file of the run folder included: measured speed is kept out of run folders, so
+    the folder's hash in dvc.lock is reproducible (issue 19 item 3)."""
     repo, _, dvc = smoke_repo
     fresh = tmp_path / "fresh"
     env = smoke_copy(fresh, needs_gb=2)   # one dataset and one run folder (~1 GB with its cache copy)
@@ -195,4 +192,8 @@ def test_a_fresh_copy_trains_the_same_weights(smoke_repo, tmp_path):
         names = sorted(str(p.relative_to(ours)) for p in ours.rglob("*") if p.is_file())
         assert names == sorted(str(p.relative_to(theirs)) for p in theirs.rglob("*") if p.is_file()), folder
         differ = {n for n in names if _digest(ours / n) != _digest(theirs / n)}
-        assert differ == (TIMING_FILES if folder.startswith("runs/") else set()), (folder, sorted(differ))
+        assert not differ, (folder, sorted(differ))
+    # so both copies' dvc.lock record the same hashes for the stage's outputs
+    locked = [{o["path"]: o["md5"] for o in yaml.safe_load((r / "dvc.lock").read_text())["stages"]
+               ["train_ch4_monodepth2"]["outs"]} for r in (repo, fresh)]
+    assert locked[0] == locked[1]

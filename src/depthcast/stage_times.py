@@ -54,3 +54,20 @@ def record_from_dvc(seconds: float) -> Path | None:
     if not stage:
         return None
     return record(stage, seconds, Path(os.environ.get("DVC_ROOT", ".")) / BENCH)
+
+
+def training_times(chapter: str, runs: Path, bench: Path = BENCH) -> dict[str, dict]:
+    """Per run folder ``runs/<chapter>/<name>``: its steps (``train_metrics.json``) and the wall
+    minutes and date that ``dvc repro`` recorded for its training stage (``train_<chapter>@<name>``
+    or ``train_<chapter>_<name>``; absent for a run trained outside ``dvc repro``).
+
+    What the notebooks show as training time: measured time lives here, not in the run folders.
+    """
+    path = Path(bench) / f"stage_times_{chapter}.json"
+    stages = json.loads(path.read_text())["stages"] if path.is_file() else {}
+    out = {}
+    for metrics in sorted((Path(runs) / chapter).glob("*/train_metrics.json")):
+        name = metrics.parent.name
+        timed = stages.get(f"train_{chapter}@{name}") or stages.get(f"train_{chapter}_{name}") or {}
+        out[name] = {"steps": int(json.loads(metrics.read_text())["steps"]), **timed}
+    return out

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import time
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,6 @@ from depthcast.data.sequences import CH4, SnippetAugment, SnippetDataset, Snippe
 from depthcast.depthkit.common import Objective, family_loss
 from depthcast.depthkit.monodepth import MonocularDepthPose, MonocularLoss
 from depthcast.depthkit.validation import TrainValidation, depth_predictor
-from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions
 from depthcast.models.registry import DepthModel
 from depthcast.training import WEIGHTS_NAME, fit
@@ -77,17 +75,12 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
 
     every = validate_every if validate_every is not None else max(cfg.train.checkpoint_every, 1)
     run_dir = Path(run_dir or RUNS / name)
-    start = time.perf_counter()
     loss = family_loss(model, Objective(CH4, ObjectiveOptions.from_config(cfg.loss), cfg.precision,
                                         cfg.automask_warmup))
     metrics = fit(model, loss, dataset, cfg.train, run_dir, seed=params.seed, scheduler_factory=scheduler,
                   validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step)
     if int(os.environ.get("RANK", "0")) == 0:  # only rank 0 writes (as in fit)
         export_encoders(model, run_dir)
-    # wall time of this invocation (a resumed run counts only what it trained), for the closing notes
-    atomic_write_json(run_dir / "train_time.json", {
-        "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],
-        "torch_threads": torch.get_num_threads()})
     return metrics
 
 

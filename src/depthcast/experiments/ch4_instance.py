@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -186,14 +185,10 @@ def train(params: Params, name: str, run_dir: Path | None = None, validate_every
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / MODEL_INFO, {"name": name, "variant": OURS_VARIANT if name == "ours" else name})
     every = validate_every if validate_every is not None else max(train_cfg.checkpoint_every, 1)
-    start = time.perf_counter()
     # validation follows depth_outputs (ManyDepth: its single-frame teacher; the multi-frame net needs past frames)
     metrics = fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, scheduler_factory=scheduler,
                   validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step,
                   ema_decay=cfg.instance.ema_decay)
-    atomic_write_json(run_dir / "train_time.json", {
-        "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],
-        "torch_threads": torch.get_num_threads(), "ema_decay": cfg.instance.ema_decay})
     return metrics
 
 

@@ -9,13 +9,13 @@ pixels share one), its class from ``objects.csv`` mapped by ``class_map``; insta
 
 :func:`train` is CLI-independent: ``train(section, out_dir)`` with ``section`` a mapping (or a
 pydantic section) laid out as :class:`SegmenterStageConfig`. It writes ``model.safetensors``,
-``train_metrics.json`` (by the shared loop), ``mask_quality.json`` and ``train_time.json``.
+``train_metrics.json`` (by the shared loop) and ``mask_quality.json``; its wall time is the stage's
+(``depthcast.stage_times``), kept out of the run folder so that the folder's hash is reproducible.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -212,10 +212,7 @@ def train(section: Any, out_dir: str | Path = RUNS) -> dict[str, Any]:
     model = build_segmenter(cfg.model, (cfg.height, cfg.width))
     dataset = InstanceFrames(cfg.kitti_root, TRAIN_SPLIT, cfg.height, cfg.width, cfg.class_map, cfg.min_area,
                              flip=cfg.flip, max_images=cfg.max_train_images, seed=cfg.seed)
-    start = time.perf_counter()
     metrics = fit(model, loss_fn, dataset, train_cfg, out_dir, seed=cfg.seed, collate_fn=collate)
-    train_seconds = time.perf_counter() - start
-    start = time.perf_counter()
     model.eval()
     test = InstanceFrames(cfg.kitti_root, TEST_SPLIT, cfg.height, cfg.width, cfg.class_map, cfg.min_area,
                           max_images=cfg.max_eval_images)
@@ -223,9 +220,6 @@ def train(section: Any, out_dir: str | Path = RUNS) -> dict[str, Any]:
     quality.update(train_images=len(dataset), steps=metrics["steps"], weights=str(out_dir / WEIGHTS_NAME))
     quality = _json_safe(quality)
     atomic_write_json(out_dir / QUALITY_NAME, quality)
-    atomic_write_json(out_dir / "train_time.json", {
-        "train_seconds": round(train_seconds, 1), "eval_seconds": round(time.perf_counter() - start, 1),
-        "steps": metrics["steps"] - metrics["resumed_from_step"], "torch_threads": torch.get_num_threads()})
     return quality
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import time
 from pathlib import Path
 from typing import Any
 
@@ -93,14 +92,8 @@ def _train(params: Params, model: nn.Module, objective_: Objective, dataset: Sni
     if int(os.environ.get("RANK", "0")) == 0:
         atomic_write_json(run_dir / MODEL_INFO, info)
     loss = family_loss(model, objective_)
-    start = time.perf_counter()
-    metrics = fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, scheduler_factory=scheduler,
-                  on_step_start=loss.at_step)
-    if int(os.environ.get("RANK", "0")) == 0:
-        atomic_write_json(run_dir / "train_time.json", {
-            "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],
-            "torch_threads": torch.get_num_threads()})
-    return metrics
+    return fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, scheduler_factory=scheduler,
+               on_step_start=loss.at_step)
 
 
 # ------------------------------------------------------------------------------ depth forecasting

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import time
 from pathlib import Path
 from typing import Any
 
@@ -130,12 +129,6 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
                                                  "warm_start": started,
                                                  **({"stereo_scale": stereo_scale} if stereo_scale else {})})
     decay_at = max(1, round(cfg.lr_decay_at * schedule.max_steps))
-    start = time.perf_counter()
-    metrics = fit(model, loss, dataset, schedule, run_dir, seed=params.seed,
-                  scheduler_factory=lambda opt: torch.optim.lr_scheduler.MultiStepLR(opt, [decay_at], gamma=0.1),
-                  on_step_start=loss.at_step)
-    if rank0:
-        atomic_write_json(run_dir / "train_time.json", {
-            "seconds": round(time.perf_counter() - start, 1), "steps": metrics["steps"] - metrics["resumed_from_step"],
-            "torch_threads": torch.get_num_threads()})
-    return metrics
+    return fit(model, loss, dataset, schedule, run_dir, seed=params.seed,
+               scheduler_factory=lambda opt: torch.optim.lr_scheduler.MultiStepLR(opt, [decay_at], gamma=0.1),
+               on_step_start=loss.at_step)
