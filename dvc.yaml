@@ -757,7 +757,7 @@ stages:
 
   # the instance poses against the renderer's true object motion (and against predicting none)
   object_poses_ch4:
-    foreach: [ours, A6, insta_dm]
+    foreach: ${ch4.object_pose_variants}
     do:
       cmd: python -m depthcast ch4-object-poses ${item}
       deps:
@@ -820,7 +820,7 @@ stages:
   # probes per instance of the test images (depth scale inside the mask, induced-flow error,
   # centroid motion, poses from still inputs) for the models with instance poses and A5 (rigid).
   diagnose_ch4:
-    foreach: [ours, A6, insta_dm, A5]
+    foreach: ${ch4.diagnosis_variants}
     do:
       cmd: python -m depthcast ch4-diagnose ${item}
       deps:

@@ -468,6 +468,15 @@ ch4:
       shared_backbone: null
       piecewise: null
       pyramid: null
+  object_pose_variants:
+  - ours
+  - A6
+  - insta_dm
+  diagnosis_variants:
+  - ours
+  - A6
+  - insta_dm
+  - A5
 ch5:
   context: 4
   model:

@@ -352,7 +352,7 @@ table(pd.DataFrame(paired), "tab:ch4_paired",
 # per component for all models (the 99th percentile of |t|): the few larger motions lie outside.
 
 # %%
-POSE_MODELS = {"ours": NAMES["ours"], "A6": "A6", "insta_dm": NAMES["insta_dm"]}
+POSE_MODELS = {m: NAMES.get(m, m) for m in params.ch4.object_pose_variants}
 pose_summary = {m: read_json(f"{CHAPTER}/object_poses/{m}.json") for m in POSE_MODELS}
 pose_table = {m: pd.read_csv(result(f"{CHAPTER}/object_poses/{m}.csv")) for m in POSE_MODELS}
 pose_rows = []
@@ -453,7 +453,9 @@ def diagnosis_rows(row: str, kind: str, probes: dict, scores: dict, reference: d
 
 
 diag_rows = []
-DIAG_MODELS = {**POSE_MODELS, "A5": "A5 (A6 without instance poses: the rigid control)"}
+DIAG_MODELS = {m: NAMES.get(m, m) for m in params.ch4.diagnosis_variants}
+if "A5" in DIAG_MODELS:
+    DIAG_MODELS["A5"] = "A5 (A6 without instance poses: the rigid control)"
 for m, label in DIAG_MODELS.items():
     diag_rows += diagnosis_rows(label, "probe (evaluation only)", read_json(f"{CHAPTER}/diagnosis/{m}.json"),
                                 metrics[m], None)

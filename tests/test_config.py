@@ -68,6 +68,11 @@ def _cpu_with(dotted: str, value):
         ("ch4.variants.A 6", dict(family="manydepth", ego_level=None, shared_backbone=None, piecewise=None, pyramid=None),
          "ch4.variants.A 6.[key]: String should match pattern"),
         ("ch4.variants.ours", KeyError, "ch4: variants: 'ours' (the thesis's full model, A7) must be an instance_depth"),
+        # the variants that the object-pose and diagnosis stages iterate over
+        ("ch4.object_pose_variants", ["ours", "A9"], "ch4: object_pose_variants: A9 not in ch4.variants"),
+        ("ch4.object_pose_variants", ["ours", "A5"], "ch4: object_pose_variants: without object poses: A5"),
+        ("ch4.diagnosis_variants", ["A5", "A5"], "ch4: diagnosis_variants: a variant is named twice"),
+        ("ch4.diagnosis_variants", [], "ch4.diagnosis_variants: List should have at least 1 item"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):

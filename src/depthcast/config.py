@@ -255,6 +255,11 @@ class Ch4VariantConfig(Section):
                              f"{', '.join(k for k, v in switches.items() if v is not None)} to null")
         return self
 
+    @property
+    def has_object_poses(self) -> bool:
+        """A rigid pose per instance: Insta-DM, or an instance_depth variant with ``piecewise``."""
+        return self.family == "insta_dm" or (self.family == "instance_depth" and bool(self.piecewise))
+
 
 class Ch4Config(Section):
     """Chapter 4: the Monodepth2-style baseline and the instance-aware study."""
@@ -272,11 +277,25 @@ class Ch4Config(Section):
     # the instance study's trained models (tab:ablations, tab:results, tab:staticVSdynamic), each a
     # stage of its own (dvc.yaml foreach): adding a row is adding an entry
     variants: dict[Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_+=-]*$")], Ch4VariantConfig]
+    # the variants whose object poses are scored against the renderer's (stage object_poses_ch4)
+    # and those the diagnosis probes (stage diagnose_ch4); dvc.yaml iterates over both lists
+    object_pose_variants: Annotated[list[str], Field(min_length=1)]
+    diagnosis_variants: Annotated[list[str], Field(min_length=1)]
 
     @model_validator(mode="after")
     def _ours_is_a_variant(self) -> "Ch4Config":
         if "ours" not in self.variants or self.variants["ours"].family != "instance_depth":
             raise ValueError("variants: 'ours' (the thesis's full model, A7) must be an instance_depth entry")
+        for key in ("object_pose_variants", "diagnosis_variants"):
+            names = getattr(self, key)
+            unknown = [n for n in names if n not in self.variants]
+            if unknown:
+                raise ValueError(f"{key}: {', '.join(unknown)} not in ch4.variants ({', '.join(self.variants)})")
+            if len(set(names)) != len(names):
+                raise ValueError(f"{key}: a variant is named twice")
+        rigid = [n for n in self.object_pose_variants if not self.variants[n].has_object_poses]
+        if rigid:
+            raise ValueError(f"object_pose_variants: without object poses: {', '.join(rigid)}")
         return self
 
 
@@ -992,7 +1011,7 @@ def _ch4(name: str) -> dict:
                      num_workers=0, device="cpu", deterministic=True)
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
-                    instance=_ch4_instance(name), variants=_ch4_variants())
+                    instance=_ch4_instance(name), **_ch4_variants())
     if name == "cpu":
         # the depth-kit study (benchmarks/ch4_convergence.py, results/bench/ch4_convergence.json,
         # AbsRel on training drives): the detailed world (0.22 vs 0.26 smooth at 600 steps of batch
@@ -1007,33 +1026,37 @@ def _ch4(name: str) -> dict:
         # (depthkit/common.Objective); 100 unmasked steps are twice what it needed in a probe
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
-                    instance=_ch4_instance(name), variants=_ch4_variants())
+                    instance=_ch4_instance(name), **_ch4_variants())
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
     return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", threads=8, stereo=False,
                 lr_decay_at=15 / 40, augment=True, automask_warmup=0, instance=_ch4_instance(name),
-                variants=_ch4_variants())
+                **_ch4_variants())
 
 
 def _ch4_variants() -> dict:
-    """tab:ablations' A1-A6 and ours (= A7), then the comparisons of tab:results (the same in every preset)."""
+    """tab:ablations' A1-A6 and ours (= A7), then the comparisons of tab:results, and which of them
+    the object-pose scoring and the diagnosis look at (the same in every preset)."""
     none = dict(ego_level=None, shared_backbone=None, piecewise=None, pyramid=None)
 
     def ablation(ego_level, shared_backbone, piecewise, pyramid="base"):
         return dict(family="instance_depth", ego_level=ego_level, shared_backbone=shared_backbone,
                     piecewise=piecewise, pyramid=pyramid)
 
-    return {"ours": ablation(4, True, True, "larger"),
-            "A1": ablation(32, False, False, "resnet"),   # a ResNet backbone, the ego pose from its last stage
-            "A2": ablation(16, False, False),
-            "A3": ablation(8, False, False),
-            "A4": ablation(4, False, False),
-            "A5": ablation(4, True, False),                # one backbone for depth and pose
-            "A6": ablation(4, True, True),                 # + a rigid pose per instance
-            "insta_dm": dict(family="insta_dm", **none),
-            "manydepth": dict(family="manydepth", **none)}
+    variants = {"ours": ablation(4, True, True, "larger"),
+                "A1": ablation(32, False, False, "resnet"),  # a ResNet backbone, the ego pose from its last stage
+                "A2": ablation(16, False, False),
+                "A3": ablation(8, False, False),
+                "A4": ablation(4, False, False),
+                "A5": ablation(4, True, False),               # one backbone for depth and pose
+                "A6": ablation(4, True, True),                # + a rigid pose per instance
+                "insta_dm": dict(family="insta_dm", **none),
+                "manydepth": dict(family="manydepth", **none)}
+    # every model with object poses; the diagnosis adds A5 (A6 without them: the rigid control)
+    return dict(variants=variants, object_pose_variants=["ours", "A6", "insta_dm"],
+                diagnosis_variants=["ours", "A6", "insta_dm", "A5"])
 
 
 def _ch4_instance(name: str) -> dict:
