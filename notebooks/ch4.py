@@ -237,14 +237,16 @@ table(svd.rename(columns=LABELS), "tab:staticVSdynamic",
 THESIS_SVD = {"manydepth": "ManyDepth", "insta_dm": "Insta-DM", "ours": "Ours"}
 delta_rows = []
 for subset, evaluation in SUBSETS.items():
-    for other in ("manydepth", "insta_dm"):
-        row = {"evaluation": evaluation, "difference": f"ours − {NAMES[other]}"}
-        ref = svd_reference[svd_reference["evaluation"] == evaluation].set_index("method")
-        for k in ("abs_rel", "sq_rel"):
-            ours_v, other_v = (metrics["ours"][subset] or {}).get(k, np.nan), (metrics[other][subset] or {}).get(k, np.nan)
-            row[f"$\\Delta$ {LABELS[k]} measured"] = ours_v - other_v
-            row[f"$\\Delta$ {LABELS[k]} thesis"] = float(ref.loc[THESIS_SVD["ours"], k] - ref.loc[THESIS_SVD[other], k])
-        delta_rows.append(row)
+    keys = ((MOVING, subset), (MOVABLE, CLASS_SUBSET[subset])) if subset in CLASS_SUBSET else (("–", subset),)
+    ref = svd_reference[svd_reference["evaluation"] == evaluation].set_index("method")
+    for definition, key in keys:
+        for other in ("manydepth", "insta_dm"):
+            row = {"evaluation": evaluation, "dynamic points": definition, "difference": f"ours − {NAMES[other]}"}
+            for k in ("abs_rel", "sq_rel"):
+                ours_v, other_v = ((metrics[m].get(key) or {}).get(k, np.nan) for m in ("ours", other))
+                row[f"$\\Delta$ {LABELS[k]} measured"] = ours_v - other_v
+                row[f"$\\Delta$ {LABELS[k]} thesis"] = float(ref.loc[THESIS_SVD["ours"], k] - ref.loc[THESIS_SVD[other], k])
+            delta_rows.append(row)
 table(pd.DataFrame(delta_rows), "tab:ch4_staticVSdynamic_deltas",
       "Differences of tab:staticVSdynamic's rows: ours minus ManyDepth-/Insta-DM-style (negative = ours better).")
 
@@ -322,20 +324,24 @@ def svd_ref_diff(a: tuple[str, str], b: tuple[str, str], k: str) -> float:
 
 
 paired = [paired_row("C4.1", "A6", "A5", "dynamic", k) for k in ERRORS]
-paired += [paired_row("C4.1", "A6", "A5", "static", "abs_rel"),
+paired += [paired_row("C4.1", "A6", "A5", "dynamic_class", k) for k in ("abs_rel", "sq_rel")]
+paired += [paired_row("C4.1", "A6", "A5", "static", "abs_rel"), paired_row("C4.1", "A6", "A5", "static_class", "abs_rel"),
            paired_row("C4.1", "A6", "A5", "all", "abs_rel", thesis=abl("A6", "A5", "abs_rel"))]
-paired += [paired_row("C4.2", m, m, "static", "abs_rel", first_subset="dynamic",
+paired += [paired_row("C4.2", m, m, static, "abs_rel", first_subset=dynamic,
                       thesis=(svd_ref_diff(("only dynamic", THESIS_SVD[m]), ("only static", THESIS_SVD[m]), "abs_rel")
-                              if m in THESIS_SVD else np.nan)) for m in SVD]
+                              if m in THESIS_SVD and dynamic == "dynamic_class" else np.nan))
+           for dynamic, static in (("dynamic", "static"), ("dynamic_class", "static_class")) for m in SVD]
 paired += [paired_row("C4.3", "A4", "A3", "all", k, thesis=abl("A4", "A3", k)) for k in ("abs_rel", "sq_rel")]
 paired += [paired_row("C4.3", "A4", "A2", "all", "abs_rel", thesis=abl("A4", "A2", "abs_rel"))]
-paired += [paired_row("tab:staticVSdynamic", "ours", o, "dynamic", "sq_rel",
+paired += [paired_row("tab:staticVSdynamic", "ours", o, subset, "sq_rel",
                       thesis=svd_ref_diff(("only dynamic", "Ours"), ("only dynamic", THESIS_SVD[o]), "sq_rel"))
-           for o in ("manydepth", "insta_dm")]
+           for subset in ("dynamic", "dynamic_class") for o in ("manydepth", "insta_dm")]
 table(pd.DataFrame(paired), "tab:ch4_paired",
       "Per-image paired differences (first − second, mean over images, 95 % bootstrap interval); "
       "share < 0: share of images where the first has the lower error; thesis difference: the same rows' "
-      "difference in tab:ablations / tab:staticVSdynamic (KITTI). Verdicts: results/claims.json.")
+      "difference in tab:ablations / tab:staticVSdynamic (KITTI). Points: dynamic / static are the renderer's "
+      "moving objects and the rest; dynamic_class / static_class the thesis's definition, every instance of a "
+      "movable class (parked ones included) and the rest. Verdicts: results/claims.json.")
 
 # %% [markdown]
 # ## Object motion: the instance poses against the renderer's true motion

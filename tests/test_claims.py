@@ -128,14 +128,25 @@ def test_the_claims_stage_depends_on_every_file_the_ledger_reads(tmp_path):
 def test_a_measured_claim_gets_a_real_verdict(tmp_path):
     rng = np.random.default_rng(3)
     a5 = rng.uniform(0.2, 0.3, 100)
-    for run, values in {"A5": a5, "A6": a5 * 0.8}.items():
-        df = pd.DataFrame({"item": range(100), "subset": "dynamic", "abs_rel": values, "sq_rel": values * 2})
+
+    def write(class_factor: float) -> None:
+        # C4.1 is tested under both definitions of dynamic points: moving objects and movable classes
         (tmp_path / "ch4/per_image").mkdir(parents=True, exist_ok=True)
-        df.to_csv(tmp_path / f"ch4/per_image/{run}.csv", index=False)
+        for run, factor in {"A5": 1.0, "A6": 0.8}.items():
+            moving = pd.DataFrame({"item": range(100), "subset": "dynamic", "abs_rel": a5 * factor,
+                                   "sq_rel": a5 * factor * 2})
+            classes = moving.assign(subset="dynamic_class", abs_rel=a5 * (class_factor if run == "A6" else 1.0),
+                                    sq_rel=a5 * (class_factor if run == "A6" else 1.0) * 2)
+            pd.concat([moving, classes]).to_csv(tmp_path / f"ch4/per_image/{run}.csv", index=False)
+
+    write(class_factor=0.9)
     c41 = evaluate_all(tmp_path)["C4.1"]
     assert c41["verdict"] == "reproduced"
-    assert c41["effect"] == pytest.approx(float(np.mean(a5 * 0.2)))
+    assert c41["effect"] in (pytest.approx(float(np.mean(a5 * 0.2))), pytest.approx(float(np.mean(a5 * 0.1))))
     assert list(c41["files"]) == ["ch4/per_image/A5.csv", "ch4/per_image/A6.csv"]
+    assert "every instance of a movable class" in c41["detail"] and "moving objects" in c41["detail"]
+    write(class_factor=1.2)   # better on moving objects, worse on the thesis's dynamic points
+    assert evaluate_all(tmp_path)["C4.1"]["verdict"] == "not reproduced"
 
 
 def _conditionality_results(root, acontrario_rejects: int, conditional_accepted: float, n: int = 60):
@@ -218,11 +229,14 @@ def test_subset_gap_is_positive_when_the_worse_subset_is_worse(tmp_path):
     assert flipped.verdict == "not reproduced"
 
 
-def _static_dynamic(root, rel: str, static, dynamic, all_points=None):
-    """A per-image file with static, dynamic (and all-points) rows of the same images."""
+def _static_dynamic(root, rel: str, static, dynamic, all_points=None, class_rows=None):
+    """A per-image file with static, dynamic (and all-points) rows of the same images; the thesis's
+    definition (static_class, dynamic_class) gets ``class_rows`` = (static, dynamic), else the same values."""
     n = len(static)
-    parts = [pd.DataFrame({"item": range(n), "subset": "static", "abs_rel": static, "sq_rel": np.asarray(static) * 2}),
-             pd.DataFrame({"item": range(n), "subset": "dynamic", "abs_rel": dynamic, "sq_rel": np.asarray(dynamic) * 2})]
+    static_c, dynamic_c = class_rows or (static, dynamic)
+    parts = [pd.DataFrame({"item": range(n), "subset": name, "abs_rel": v, "sq_rel": np.asarray(v) * 2})
+             for name, v in (("static", static), ("dynamic", dynamic), ("static_class", static_c),
+                             ("dynamic_class", dynamic_c))]
     if all_points is not None:
         parts.append(pd.DataFrame({"item": range(n), "subset": "all", "abs_rel": all_points,
                                    "sq_rel": np.asarray(all_points) * 2}))
@@ -237,6 +251,10 @@ def test_the_per_category_mean_is_the_mean_of_each_image_s_static_and_dynamic_ro
     # per image (0.1 + d) / 2: a 0.3, 0.2, 0.4; b 0.2, 0.2, 0.2 -> mean improvement (0.1 + 0 + 0.2) / 3
     res = paired_improvement(tmp_path, a, b, ["abs_rel"], subset="per_category_mean")
     assert res.effect == pytest.approx(0.1)
+    # the class definition's mean reads its own rows: a's class rows (0.1 + 0.9) / 2, b's (0.1 + 0.3) / 2
+    a = _static_dynamic(tmp_path, "ch4/per_image/a.csv", [0.1] * 3, [0.5, 0.3, 0.7], class_rows=([0.1] * 3, [0.9] * 3))
+    res = paired_improvement(tmp_path, a, b, ["abs_rel"], subset="per_category_mean_class")
+    assert res.effect == pytest.approx(0.3)
 
 
 def test_rankings_differ_counts_the_run_pairs_that_swap(tmp_path):

@@ -9,6 +9,7 @@ import shutil
 import zlib
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -23,7 +24,8 @@ from depthcast.metrics.depth import EvalProtocol
 from depthcast.models import registry
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
-TOP_KEYS = {"all", "static", "dynamic", "per_category_mean", "ranges", "static_share", "_meta"}
+TOP_KEYS = {"all", "static", "dynamic", "per_category_mean", "static_class", "dynamic_class", "per_category_mean_class",
+            "ranges", "static_share", "static_class_share", "_meta"}
 
 
 # ----------------------------------------------------------------------------------- fixtures
@@ -58,6 +60,12 @@ def _lidar(root: Path, folder: str, frame: int, cam: int = 2) -> np.ndarray:
 
 def _dynamic(root: Path, folder: str, frame: int) -> np.ndarray:
     return synth_gt.read_dynamic(root / folder, frame)
+
+
+def _movable(root: Path, folder: str, frame: int) -> np.ndarray:
+    """Every instance of a movable class, from the instance PNG itself (labelId * 1000 + track)."""
+    ids = cv2.imread(str(root / folder / "synth_gt/instance/image_02" / f"{frame:010d}.png"), cv2.IMREAD_UNCHANGED)
+    return ids.astype(np.int64) >= 1000
 
 
 # --------------------------------------------------- test families (registered with monkeypatch)
@@ -161,14 +169,14 @@ def _valid_gt(gt: np.ndarray) -> np.ndarray:
     return gt[valid_mask(gt)]
 
 
-def eigen_image(gt, pred, dynamic, median_scaling, min_d=1e-3, max_d=80.0):
+def eigen_image(gt, pred, dynamic, movable, median_scaling, min_d=1e-3, max_d=80.0):
     """{subset: (metrics or None, n points)}, scale — written from the protocol's definition."""
     valid = valid_mask(gt, min_d, max_d)
     g, p = gt[valid], pred[valid].astype(np.float64)
     scale = np.median(g) / np.median(p) if median_scaling else 1.0
     p = np.clip(p * scale, min_d, max_d)
-    d = dynamic[valid]
-    subsets = {"all": np.ones_like(g, bool), "static": ~d, "dynamic": d,
+    d, c = dynamic[valid], movable[valid]
+    subsets = {"all": np.ones_like(g, bool), "static": ~d, "dynamic": d, "static_class": ~c, "dynamic_class": c,
                "0-10m": g < 10, "10-30m": (g >= 10) & (g < 30), "30-80m": (g >= 30) & (g <= 80)}
     return {k: (eigen_metrics(g[m], p[m]) if m.any() else None, int(m.sum())) for k, m in subsets.items()}, scale
 
@@ -184,8 +192,8 @@ def test_pipeline_agrees_with_an_independent_eigen_protocol(smoke_root, tmp_path
         gt = _lidar(smoke_root, folder, frame, cam)
         low = random_map(folder, frame, params.data.height // 2, params.data.width // 2).astype(np.float64)
         pred = 1.0 / np_bilinear(1.0 / low, *gt.shape)
-        rows[(folder, frame)], scales[(folder, frame)] = eigen_image(gt, pred, _dynamic(smoke_root, folder, frame),
-                                                                     median_scaling)
+        rows[(folder, frame)], scales[(folder, frame)] = eigen_image(
+            gt, pred, _dynamic(smoke_root, folder, frame), _movable(smoke_root, folder, frame), median_scaling)
     # per image
     assert len(per_image.query("subset == 'all'")) == len(rows) == got["_meta"]["n_images"]
     for r in per_image.itertuples():
@@ -198,18 +206,24 @@ def test_pipeline_agrees_with_an_independent_eigen_protocol(smoke_root, tmp_path
         present = [v[subset][0] for v in rows.values() if v[subset][0] is not None]
         return {m: np.mean([x[m] for x in present]) for m in METRICS}
     total = sum(v["all"][1] for v in rows.values())
-    for subset in ("all", "static", "dynamic"):
+    for subset in ("all", "static", "dynamic", "static_class", "dynamic_class"):
         assert got[subset] == pytest.approx(mean_over(subset), rel=1e-7), subset
-    assert got["per_category_mean"] == pytest.approx(
-        {m: (mean_over("static")[m] + mean_over("dynamic")[m]) / 2 for m in METRICS}, rel=1e-7)
+    for mean, static, dynamic in (("per_category_mean", "static", "dynamic"),
+                                  ("per_category_mean_class", "static_class", "dynamic_class")):
+        assert got[mean] == pytest.approx(
+            {m: (mean_over(static)[m] + mean_over(dynamic)[m]) / 2 for m in METRICS}, rel=1e-7)
     for label in ("0-10m", "10-30m", "30-80m"):
         share = sum(v[label][1] for v in rows.values()) / total
         assert got["ranges"][label] == pytest.approx(mean_over(label) | {"share": share}, rel=1e-7), label
     assert got["static_share"] == pytest.approx(sum(v["static"][1] for v in rows.values()) / total, rel=1e-12)
+    assert got["static_class_share"] == pytest.approx(sum(v["static_class"][1] for v in rows.values()) / total,
+                                                      rel=1e-12)
     assert sum(r["share"] for r in got["ranges"].values()) == pytest.approx(1.0)
     assert got["_meta"]["protocol"]["median_scaling"] is median_scaling
     # the smoke test drive has moving objects in view and clamped predictions: the test means something
     assert got["_meta"]["images_with_points"]["dynamic"] > 0
+    # and parked objects: the class definition holds more points than the motion one
+    assert sum(v["dynamic_class"][1] for v in rows.values()) > sum(v["dynamic"][1] for v in rows.values())
     assert (per_image["scale"] != 1).all() if median_scaling else (per_image["scale"] == 1).all()
 
 
@@ -265,11 +279,33 @@ def test_static_dynamic_and_ranges_on_a_handmade_case():
     assert shares == pytest.approx({"0-10m": 2 / 7, "10-30m": 3 / 7, "30-80m": 2 / 7})
     assert sum(shares.values()) == pytest.approx(1.0)
     assert got["static_share"] == pytest.approx(6 / 7)
+    assert got["static_class"] is got["dynamic_class"] is got["static_class_share"] is None  # no instance map given
     assert set(got) == TOP_KEYS - {"_meta"}
     # without masks (real KITTI): nulls, not zeros
     nulls = ev.aggregate([one, two], masks=False)
     assert nulls["static"] is nulls["dynamic"] is nulls["per_category_mean"] is nulls["static_share"] is None
+    assert nulls["static_class"] is nulls["dynamic_class"] is nulls["per_category_mean_class"] is None
     assert nulls["all"] == got["all"] and nulls["ranges"] == got["ranges"]
+
+
+def test_the_class_definition_counts_parked_objects_as_dynamic():
+    """The thesis's dynamic points are every instance of a movable class (a parked car too); the
+    renderer's are the objects that move. Image: a moving car (ids 26001), a parked car (26002),
+    road (0) and a building (11, labelIds below 1000 carry no track)."""
+    protocol = EvalProtocol(crop="none", median_scaling=False)
+    instance = np.array([[26001, 26002, 7, 11]])
+    assert ev.movable_mask(instance).tolist() == [[True, True, False, False]]
+    gt = np.array([[10.0, 20.0, 5.0, 40.0]])
+    pred = np.array([[15.0, 30.0, 5.0, 40.0]])       # both cars 1.5x too far, the rest exact
+    score = ev.score_image(gt, pred, protocol, dynamic=np.array([[True, False, False, False]]),
+                           movable=ev.movable_mask(instance))
+    assert score.counts["dynamic"] == 1 and score.counts["dynamic_class"] == 2
+    got = ev.aggregate([score], masks=True)
+    assert got["dynamic"]["abs_rel"] == pytest.approx(0.5) and got["dynamic_class"]["abs_rel"] == pytest.approx(0.5)
+    assert got["static"]["abs_rel"] == pytest.approx(0.5 / 3)       # the parked car is static for the renderer
+    assert got["static_class"]["abs_rel"] == 0.0                   # and dynamic for the thesis
+    assert got["per_category_mean_class"]["abs_rel"] == pytest.approx(0.25)
+    assert got["static_share"] == pytest.approx(3 / 4) and got["static_class_share"] == pytest.approx(2 / 4)
 
 
 def test_range_bounds_are_half_open_except_the_last():
@@ -386,6 +422,7 @@ def test_without_synth_gt_motion_subsets_are_null_with_a_note(smoke_root, tmp_pa
     got = json.loads((tmp_path / "results/ch4/metrics/oracle.json").read_text())
     assert set(got) == TOP_KEYS
     assert got["static"] is got["dynamic"] is got["per_category_mean"] is got["static_share"] is None
+    assert got["static_class"] is got["dynamic_class"] is got["static_class_share"] is None
     assert got["all"]["a1"] == 1.0 and all(r["a1"] == 1.0 for r in got["ranges"].values())
     assert got["_meta"]["notes"] == [ev.NO_MASKS_NOTE] and got["_meta"]["synth_gt"] is False
     assert f"note: {ev.NO_MASKS_NOTE}" in capsys.readouterr().out

@@ -72,8 +72,11 @@ def test_every_declared_output_exists_and_status_is_clean(smoke_repo):
         assert '"image/png"' in (repo / "results" / nb).read_text(), nb
     # the depth evaluation's metrics file (every model's has these keys; train_mean is the first)
     metrics = json.loads((repo / "results/ch4/metrics/train_mean.json").read_text())
-    assert set(metrics) == {"all", "static", "dynamic", "per_category_mean", "ranges", "static_share", "_meta"}
+    assert set(metrics) == {"all", "static", "dynamic", "per_category_mean", "static_class", "dynamic_class",
+                            "per_category_mean_class", "ranges", "static_share", "static_class_share", "_meta"}
     assert metrics["static"] is not None and 0 < metrics["static_share"] < 1  # the synthetic drives have synth_gt
+    # parked cars count as dynamic under the thesis's definition only
+    assert 0 < metrics["static_class_share"] < metrics["static_share"]
     assert sum(r["share"] for r in metrics["ranges"].values()) == pytest.approx(1.0)
     # chapter 3 adapter: every system on both night test sets under both label sources, the table
     # (2 test sets x 2 label sources) beside the thesis row, C3.7 measured

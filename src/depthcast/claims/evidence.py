@@ -55,15 +55,19 @@ def _absent(root: Path, files: Sequence[str]) -> ClaimResult | None:
 #: the thesis's "per static/dynamic category mean": per image, the mean of its static and dynamic
 #: rows (images with both), so its mean over images is (static + dynamic) / 2 on those images
 PER_CATEGORY_MEAN = "per_category_mean"
+#: the same under the thesis's definition of dynamic points (every movable-class instance)
+PER_CATEGORY_MEAN_CLASS = "per_category_mean_class"
+#: the (static, dynamic) subsets each per-category mean averages
+_CATEGORIES = {PER_CATEGORY_MEAN: ("static", "dynamic"), PER_CATEGORY_MEAN_CLASS: ("static_class", "dynamic_class")}
 
 
 def _read(root: Path, rel: str, key: str, subset: str | None) -> pd.DataFrame:
     """Rows of one subset (a file without a ``subset`` column holds only ``all``)."""
     df = pd.read_csv(root / rel)
-    if subset == PER_CATEGORY_MEAN:
+    if subset in _CATEGORIES:
         if "subset" not in df.columns:
             raise ValueError(f"{rel}: no 'subset' column, so no static / dynamic rows for the per-category mean")
-        static, dynamic = (df[df["subset"] == s].set_index(key) for s in ("static", "dynamic"))
+        static, dynamic = (df[df["subset"] == s].set_index(key) for s in _CATEGORIES[subset])
         both = static.index.intersection(dynamic.index)
         numeric = static.select_dtypes("number").columns.intersection(dynamic.select_dtypes("number").columns)
         return ((static.loc[both, numeric] + dynamic.loc[both, numeric]) / 2).sort_index()

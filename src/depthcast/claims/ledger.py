@@ -14,6 +14,7 @@ import numpy as np
 
 from depthcast.claims.evidence import (
     PER_CATEGORY_MEAN,
+    PER_CATEGORY_MEAN_CLASS,
     VERDICT_OF_SIGN,
     all_of,
     combined_verdict,
@@ -194,26 +195,30 @@ def _c3_8(root: Path) -> ClaimResult:
 CH4_METRICS = ["abs_rel", "sq_rel"]
 #: the methods of tab:staticVSdynamic measured here
 CH4_STATIC_VS_DYNAMIC = ("manydepth", "insta_dm", "ours", "monodepth2")
-#: "dynamic" here is the renderer's moving objects; the thesis's (every instance of a movable class,
-#: parked cars included) is not scored yet
-CH4_DYNAMIC_NOTE = "(dynamic = the renderer's moving objects)"
+#: the two definitions of dynamic points (evaluation/depth.py), each tested: (dynamic subset, static
+#: subset, per-category mean, note)
+CH4_DEFINITIONS = (
+    ("dynamic", "static", PER_CATEGORY_MEAN, "(dynamic = the renderer's moving objects)"),
+    ("dynamic_class", "static_class", PER_CATEGORY_MEAN_CLASS,
+     "(dynamic = the thesis's definition: every instance of a movable class, parked ones included)"),
+)
 
 
 @claim("C4.1", "ch4", "Piece-wise rigid instance poses improve depth, mostly on dynamic objects (A5 vs A6).")
 def _c4_1(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch4", "A5"), per_image("ch4", "A6"), CH4_METRICS, subset="dynamic",
-                              extra=CH4_DYNAMIC_NOTE)
+    return all_of([paired_improvement(root, per_image("ch4", "A5"), per_image("ch4", "A6"), CH4_METRICS, subset=dynamic,
+                                      extra=note) for dynamic, _, _, note in CH4_DEFINITIONS])
 
 
 @claim("C4.2", "ch4", "Rigid-scene models are much worse on dynamic than static points; static points dominate "
        "the all-points mean, so the per-category mean ranks methods differently.")
 def _c4_2(root: Path) -> ClaimResult:
-    return all_of([
-        subset_gap(root, per_image("ch4", "monodepth2"), "abs_rel", worse="dynamic", better="static",
-                   extra=CH4_DYNAMIC_NOTE),
-        rankings_differ(root, [per_image("ch4", m) for m in CH4_STATIC_VS_DYNAMIC], "abs_rel",
-                        extra="(the methods of tab:staticVSdynamic; all points vs the per-category mean)"),
-    ])
+    runs = [per_image("ch4", m) for m in CH4_STATIC_VS_DYNAMIC]
+    return all_of([part for dynamic, static, mean, note in CH4_DEFINITIONS for part in (
+        subset_gap(root, per_image("ch4", "monodepth2"), "abs_rel", worse=dynamic, better=static, extra=note),
+        rankings_differ(root, runs, "abs_rel", second=mean,
+                        extra=f"(the methods of tab:staticVSdynamic; all points vs the per-category mean) {note}"),
+    )])
 
 
 @claim("C4.3", "ch4", "The ego-pose head is sensitive to its input feature level (P4 best).")
@@ -239,9 +244,10 @@ def _c4_4(root: Path) -> ClaimResult:
        "mean (tab:staticVSdynamic).")
 def _c4_5(root: Path) -> ClaimResult:
     ours, manydepth = per_image("ch4", "ours"), per_image("ch4", "manydepth")
-    return all_of([paired_improvement(root, manydepth, ours, CH4_METRICS, subset="dynamic", extra=CH4_DYNAMIC_NOTE),
-                   paired_improvement(root, manydepth, ours, CH4_METRICS, subset=PER_CATEGORY_MEAN,
-                                      extra="(per-category mean: per image, (static + dynamic) / 2)")])
+    return all_of([part for dynamic, _, mean, note in CH4_DEFINITIONS for part in (
+        paired_improvement(root, manydepth, ours, CH4_METRICS, subset=dynamic, extra=note),
+        paired_improvement(root, manydepth, ours, CH4_METRICS, subset=mean,
+                           extra=f"(per-category mean: per image, (static + dynamic) / 2) {note}"))])
 
 
 # ------------------------------------------------------------------------------------ chapter 5

@@ -3,9 +3,11 @@
 ``python -m depthcast evaluate --chapter C --model M --family F --run-dir DIR`` loads the model
 through :func:`depthcast.models.registry.load_depth_model` and writes
 
-- ``results/C/metrics/M.json``: ``all``, ``static``, ``dynamic``, ``per_category_mean`` (each the
-  seven metrics of tab:depth_metrics), ``ranges`` (per distance range: the metrics and ``share``),
-  ``static_share``, and ``_meta`` (family, protocol, GT kind, image counts, notes);
+- ``results/C/metrics/M.json``: ``all``, ``static``, ``dynamic``, ``per_category_mean``, the same
+  three under the class definition (``static_class``, ``dynamic_class``,
+  ``per_category_mean_class``; each the seven metrics of tab:depth_metrics), ``ranges`` (per
+  distance range: the metrics and ``share``), ``static_share``, ``static_class_share``, and
+  ``_meta`` (family, protocol, GT kind, image counts, notes);
 - ``results/C/per_image/M.csv``: one row per (test image, subset) — columns ``item`` (the split
   line, identical for every model, so runs pair), ``sequence``, ``frame``, ``side``, ``subset``,
   ``n_points``, ``scale`` and the metrics — the layout :mod:`depthcast.claims.evidence` reads
@@ -45,15 +47,20 @@ Subsets and aggregation:
   sec:dynamic-obj): its tab:staticVSdynamic and tab:stdepth_staticVSdynamic rows are exactly
   (static + dynamic) / 2 (e.g. ManyDepth Abs Rel (0.085 + 0.192) / 2 = 0.139). The categories are
   these two motion categories, not semantic classes;
+- ``static_class`` / ``dynamic_class`` / ``per_category_mean_class``: the same with the thesis's
+  definition of dynamic points, every instance of a movable class (car, person, rider, bicycle,
+  truck, bus), parked and standing ones included, as a Mask R-CNN would mark them (thesis ch4:
+  "dynamic objects ... detected by the instance segmentation"): the pixels whose ``synth_gt``
+  instance id carries a track (``labelId * 1000 + track``);
 - ``ranges``: valid points with GT depth in [0, 10), [10, 30) and [30, 80] m (thesis
   tab:distance_filtred), each the mean over the images with points in the range, and ``share``
   = the range's valid points / all valid points of the whole test set (thesis: 37.95 / 50.74 /
   11.30 %);
 - ``static_share``: static valid points / all valid points over the whole test set (thesis:
-  86.43 %).
+  86.43 %); ``static_class_share`` the same under the class definition.
 
-Real KITTI has no ``synth_gt`` (dynamic masks, semantics): ``static``, ``dynamic``,
-``per_category_mean`` and ``static_share`` are then null and ``_meta.notes`` says why.
+Real KITTI has no ``synth_gt`` (dynamic masks, semantics, instances): the static / dynamic rows
+of both definitions and their shares are then null and ``_meta.notes`` says why.
 """
 
 from __future__ import annotations
@@ -89,7 +96,13 @@ RANGES: tuple[tuple[str, float, float, bool], ...] = (
     ("10-30m", 10.0, 30.0, False),
     ("30-80m", 30.0, 80.0, True),
 )
-MOTION_SUBSETS = ("static", "dynamic")
+MOTION_SUBSETS = ("static", "dynamic")                  # the renderer's moving objects
+CLASS_SUBSETS = ("static_class", "dynamic_class")        # every instance of a movable class
+#: (static, dynamic, per-category mean, static share) keys of each definition of dynamic points
+DEFINITIONS = (("static", "dynamic", "per_category_mean", "static_share"),
+               ("static_class", "dynamic_class", "per_category_mean_class", "static_class_share"))
+# synth_gt instance ids are labelId * 1000 + track on instance classes, the labelId elsewhere
+INSTANCE_ID_BASE = 1000
 NO_MASKS_NOTE = ("static/dynamic/per-category: the test drives have no synth_gt dynamic masks (real KITTI), "
                  "reported as null")
 NO_SEMANTIC = 255  # semantic map of a sample without synth_gt (Cityscapes' ignore id)
@@ -182,14 +195,21 @@ def range_masks(gt: torch.Tensor) -> dict[str, torch.Tensor]:
     return {label: (gt >= lo) & ((gt <= hi) if closed else (gt < hi)) for label, lo, hi, closed in RANGES}
 
 
-def score_image(gt, pred, protocol: EvalProtocol, dynamic=None) -> ImageScore:
-    """Score one (H, W) prediction against its GT; ``dynamic``: (H, W) bool mask or None."""
+def movable_mask(instance_ids: np.ndarray) -> np.ndarray:
+    """Pixels of an instance of a movable class (parked ones included) from a synth_gt instance map."""
+    return np.asarray(instance_ids) >= INSTANCE_ID_BASE
+
+
+def score_image(gt, pred, protocol: EvalProtocol, dynamic=None, movable=None) -> ImageScore:
+    """Score one (H, W) prediction against its GT; ``dynamic`` (moving objects) and ``movable``
+    (every instance of a movable class): (H, W) bool masks or None."""
     gt = torch.as_tensor(np.asarray(gt)) if not isinstance(gt, torch.Tensor) else gt
     pred = torch.as_tensor(np.asarray(pred)) if not isinstance(pred, torch.Tensor) else pred
     subsets = {}
-    if dynamic is not None:
-        dyn = torch.as_tensor(np.asarray(dynamic, dtype=bool))
-        subsets = {"static": ~dyn, "dynamic": dyn}
+    for (static, dyn_name), mask in ((MOTION_SUBSETS, dynamic), (CLASS_SUBSETS, movable)):
+        if mask is not None:
+            m = torch.as_tensor(np.asarray(mask, dtype=bool))
+            subsets |= {static: ~m, dyn_name: m}
     subsets.update(range_masks(gt))
     out = evaluate_image(gt, pred, protocol, subsets)
     valid = (gt > protocol.min_depth) & (gt < protocol.max_depth) & crop_mask(*gt.shape, protocol.crop)
@@ -211,17 +231,18 @@ def aggregate(scores: Sequence[ImageScore], masks: bool) -> dict:
         raise EvaluationError("no test image to aggregate")
     total = sum(s.counts["all"] for s in scores)
     result: dict = {"all": _mean_rows([s.metrics["all"] for s in scores])}
-    for name in MOTION_SUBSETS:
-        result[name] = _mean_rows([s.metrics.get(name, {}) for s in scores]) if masks else None
-    if result["static"] is not None and result["dynamic"] is not None:
-        result["per_category_mean"] = {m: (result["static"][m] + result["dynamic"][m]) / 2 for m in METRIC_NAMES}
-    else:
-        result["per_category_mean"] = None
+    for static, dynamic, mean, _ in DEFINITIONS:
+        for name in (static, dynamic):
+            result[name] = _mean_rows([s.metrics.get(name, {}) for s in scores]) if masks else None
+        both = result[static] is not None and result[dynamic] is not None
+        result[mean] = ({m: (result[static][m] + result[dynamic][m]) / 2 for m in METRIC_NAMES} if both else None)
     result["ranges"] = {}
     for label, *_ in RANGES:
         row = _mean_rows([s.metrics[label] for s in scores]) or dict.fromkeys(METRIC_NAMES)
         result["ranges"][label] = row | {"share": sum(s.counts[label] for s in scores) / total}
-    result["static_share"] = sum(s.counts["static"] for s in scores) / total if masks else None
+    for static, _, _, share in DEFINITIONS:
+        scored = masks and all(static in s.counts for s in scores)   # a definition whose mask was given
+        result[share] = sum(s.counts[static] for s in scores) / total if scored else None
     return result
 
 
@@ -302,8 +323,9 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
                 gt = torch.from_numpy(ground_truth(drive, frame, e.cam, cfg.gt))
                 pred = prediction_to_gt_size(d, tuple(gt.shape))
                 dynamic = synth_gt.read_dynamic(drive.path, frame) if masks else None
+                movable = movable_mask(synth_gt.read_instance(drive.path, frame)) if masks else None
                 try:
-                    score = score_image(gt, pred, protocol, dynamic)
+                    score = score_image(gt, pred, protocol, dynamic, movable)
                 except EvaluationError as err:
                     raise EvaluationError(f"{item_id(e)} ({cfg.gt} GT): {err}") from None
                 score.item = item_id(e)
@@ -322,7 +344,7 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
         "protocol": {"min_depth": protocol.min_depth, "max_depth": protocol.max_depth, "crop": protocol.crop,
                      "median_scaling": protocol.median_scaling},
         "images_with_points": {k: sum(1 for s in scores if s.metrics.get(k)) for k in
-                               ("all", *(MOTION_SUBSETS if masks else ()), *(r[0] for r in RANGES))},
+                               ("all", *(MOTION_SUBSETS + CLASS_SUBSETS if masks else ()), *(r[0] for r in RANGES))},
         "ranges_m": {label: [lo, hi] for label, lo, hi, _ in RANGES},
         "notes": [] if masks else [NO_MASKS_NOTE],
     }
