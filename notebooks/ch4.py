@@ -332,7 +332,7 @@ paired += [paired_row("C4.2", m, m, static, "abs_rel", first_subset=dynamic,
                               if m in THESIS_SVD and dynamic == "dynamic_class" else np.nan))
            for dynamic, static in (("dynamic", "static"), ("dynamic_class", "static_class")) for m in SVD]
 paired += [paired_row("C4.3", "A4", "A3", "all", k, thesis=abl("A4", "A3", k)) for k in ("abs_rel", "sq_rel")]
-paired += [paired_row("C4.3", "A4", "A2", "all", "abs_rel", thesis=abl("A4", "A2", "abs_rel"))]
+paired += [paired_row("C4.3", "A4", other, "all", "abs_rel", thesis=abl("A4", other, "abs_rel")) for other in ("A2", "A1")]
 paired += [paired_row("tab:staticVSdynamic", "ours", o, subset, "sq_rel",
                       thesis=svd_ref_diff(("only dynamic", "Ours"), ("only dynamic", THESIS_SVD[o]), "sq_rel"))
            for subset in ("dynamic", "dynamic_class") for o in ("manydepth", "insta_dm")]

@@ -223,10 +223,12 @@ def _c4_2(root: Path) -> ClaimResult:
 
 @claim("C4.3", "ch4", "The ego-pose head is sensitive to its input feature level (P4 best).")
 def _c4_3(root: Path) -> ClaimResult:
-    # tab:ablations A2-A4 differ only in the ego-pose input (P16, P8, P4; separate pose backbone):
-    # "P4 best" is A4 against each of the other two (the thesis also has P8 before P16; the
-    # notebook's tab:ablations shows that order)
+    # tab:ablations A1-A4 differ in the ego-pose input (the backbone's last stage, P16, P8, P4;
+    # separate pose backbone): "P4 best" is A4 against each of the other three. A1 also has the
+    # ResNet pyramid (ch4.variants.A1.pyramid), as in the thesis, where Layer5 is a ResNet's
     return all_of([
+        paired_improvement(root, per_image("ch4", "A1"), per_image("ch4", "A4"), ["abs_rel"],
+                           extra="(A4, P4, against A1, the backbone's last stage)"),
         paired_improvement(root, per_image("ch4", "A3"), per_image("ch4", "A4"), ["abs_rel"],
                            extra="(A4, ego pose from P4, against A3, from P8)"),
         paired_improvement(root, per_image("ch4", "A2"), per_image("ch4", "A4"), ["abs_rel"],

@@ -142,7 +142,7 @@ def _ch4(params: Params, results_root: Path) -> list[Comparison]:
     rows += [d("A6", "A5", "dynamic_class", k) for k in ("abs_rel", "sq_rel")] + [d("A6", "A5", "static_class")]
     rows += [d(m, m, "static", first_subset="dynamic") for m in CH4_STATIC_VS_DYNAMIC]
     rows += [d(m, m, "static_class", first_subset="dynamic_class") for m in CH4_STATIC_VS_DYNAMIC]
-    rows += [d("A4", "A3", "all", k) for k in ("abs_rel", "sq_rel")] + [d("A4", "A2", "all")]
+    rows += [d("A4", "A3", "all", k) for k in ("abs_rel", "sq_rel")] + [d("A4", "A2", "all"), d("A4", "A1", "all")]
     rows += [d("ours", other, subset, "sq_rel") for other in ("manydepth", "insta_dm")
              for subset in ("dynamic", "dynamic_class")]
     return rows
