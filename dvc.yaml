@@ -232,6 +232,7 @@ stages:
       # chapter 4 (C4.1-C4.5)
       - results/ch4/per_image/monodepth2.csv
       - results/ch4/per_image/insta_dm.csv
+      - results/ch4/per_image/A1.csv
       - results/ch4/per_image/A2.csv
       - results/ch4/per_image/A3.csv
       - results/ch4/per_image/A4.csv
@@ -888,6 +889,7 @@ stages:
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
+      - results/ch4/per_image/A1.csv
       - results/ch4/per_image/A2.csv
       - results/ch4/per_image/A3.csv
       - results/ch4/per_image/A4.csv
