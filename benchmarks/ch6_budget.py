@@ -52,7 +52,7 @@ def run(cfg, timeit) -> dict:
     for name, (variant, steps) in CONFIGS.items():
         params = configured(steps)
         run_dir = RUNS / name
-        timing = run_dir / "bench_seconds.json"  # beside the run: measured time is no part of a run folder's output
+        timing = run_dir / "bench_seconds.json"  # a benchmark run is no DVC output: its time may live in it
         if not (run_dir / WEIGHTS_NAME).is_file():
             start = time.perf_counter()
             ch6.train(params, variant, run_dir=run_dir)

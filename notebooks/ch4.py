@@ -198,34 +198,45 @@ table(rows, "tab:results",
 # %% [markdown]
 # ## tab:staticVSdynamic — static and dynamic points
 #
-# The same test images, scored separately on the points of moving objects (*only dynamic*: the
-# renderer's dynamic mask; the thesis used an independent Mask R-CNN) and on the rest (*only
-# static*); the *per category mean* is the mean of the two rows, so that the dominant static
-# points do not decide the ranking alone. Measured: ManyDepth-, Insta-DM-style, ours and the
-# Monodepth2-style baseline (on its own, larger budget); the thesis's rows below each block.
+# The same test images, scored separately on dynamic points (*only dynamic*) and on the rest
+# (*only static*); the *per category mean* is the mean of the two rows, so that the dominant static
+# points do not decide the ranking alone. Two definitions of dynamic points, each its own block
+# (column *dynamic points*): the renderer's *moving objects*, and the thesis's, every instance of a
+# *movable class* (parked cars included, as its Mask R-CNN marks them). The thesis's rows sit
+# below the class-definition block, the definition they were measured with. Measured:
+# ManyDepth-, Insta-DM-style, ours and the Monodepth2-style baseline (on its own, larger budget).
 
 # %%
 SUBSETS = {"all": "all points mean", "dynamic": "only dynamic", "static": "only static",
            "per_category_mean": "per category mean"}
+# each motion subset under the thesis's definition (evaluation/depth.py: every movable-class instance)
+CLASS_SUBSET = {"dynamic": "dynamic_class", "static": "static_class", "per_category_mean": "per_category_mean_class"}
+MOVING, MOVABLE = "moving objects (renderer)", "movable classes (thesis)"
 SVD = ("manydepth", "insta_dm", "ours", "monodepth2")
 svd_reference = load_reference(CHAPTER, "tab:staticVSdynamic")
 THESIS_STATIC_PCT = float(svd_reference["static_share_pct"].iloc[0])   # stated beside the table
 svd_rows = []
 for subset, evaluation in SUBSETS.items():
-    for m in SVD:
-        row = metrics[m][subset] or {}
-        svd_rows.append({SOURCE: MEASURED, "evaluation": evaluation, "method": NAMES[m], "training": BUDGET[m],
-                         **{k: row.get(k, np.nan) for k in ERRORS}, "static share": metrics[m]["static_share"]})
+    definitions = (((MOVING, subset, "static_share"), (MOVABLE, CLASS_SUBSET[subset], "static_class_share"))
+                   if subset in CLASS_SUBSET else (("–", subset, None),))
+    for definition, key, share in definitions:
+        for m in SVD:
+            row = metrics[m].get(key) or {}
+            svd_rows.append({SOURCE: MEASURED, "evaluation": evaluation, "dynamic points": definition,
+                             "method": NAMES[m], "training": BUDGET[m], **{k: row.get(k, np.nan) for k in ERRORS},
+                             "static share": (metrics[m].get(share) if share else None) or np.nan})
     for _, r in svd_reference[svd_reference["evaluation"] == evaluation].iterrows():
-        svd_rows.append({SOURCE: THESIS, "evaluation": evaluation, "method": r["method"], "training": "–",
-                         **{k: float(r[k]) for k in ERRORS}, "static share": np.nan})
+        svd_rows.append({SOURCE: THESIS, "evaluation": evaluation,
+                         "dynamic points": MOVABLE if subset in CLASS_SUBSET else "–", "method": r["method"],
+                         "training": "–", **{k: float(r[k]) for k in ERRORS}, "static share": np.nan})
 svd = pd.DataFrame(svd_rows)
-shares = sorted({round(metrics[m]["static_share"], 4) for m in SVD})
+shares = {d: sorted({round(metrics[m][k], 4) for m in SVD if metrics[m].get(k) is not None})
+          for d, k in ((MOVING, "static_share"), (MOVABLE, "static_class_share"))}
 table(svd.rename(columns=LABELS), "tab:staticVSdynamic",
-      f"All / dynamic / static points and their per-category mean. Static share of the valid test points "
-      f"(measured): {', '.join(f'{s:.2%}' for s in shares)}; thesis, real KITTI: {THESIS_STATIC_PCT:.2f} %. "
-      f"Measured dynamic points: "
-      f"the renderer's moving objects; instance masks in training: {MASKS}.")
+      "All / dynamic / static points and their per-category mean, under both definitions of dynamic points. "
+      "Static share of the valid test points (measured): "
+      + "; ".join(f"{d}: {', '.join(f'{v:.2%}' for v in vs) or 'not scored'}" for d, vs in shares.items())
+      + f"; thesis, real KITTI: {THESIS_STATIC_PCT:.2f} %. Instance masks in training: {MASKS}.")
 
 # %% [markdown]
 # The thesis's headline numbers are differences between rows: ours against ManyDepth on dynamic
@@ -285,10 +296,11 @@ table(pd.DataFrame(abl_rows).rename(columns=LABELS), "tab:ablations",
 #
 # C4.1 (A5 vs A6 on dynamic points, AbsRel and Sq Rel), C4.2 (dynamic vs static points of
 # rigid-scene models, and whether the per-category mean ranks tab:staticVSdynamic's methods
-# differently from the all-points mean), C4.3 (ego-pose input level, A3 P8 vs A4 P4), C4.4 (ours =
-# A7 vs A6) and C4.5 (ours vs ManyDepth on dynamic points and in the per-category mean) are decided
-# by the claims stage (`python -m depthcast claims` → `results/claims.json`, notebook `claims`);
-# "dynamic" is the renderer's moving objects. Shown here: the
+# differently from the all-points mean), C4.3 (ego-pose input level: A4 from P4 against A3 P8, A2
+# P16 and A1 the backbone's last stage), C4.4 (ours = A7 vs A6) and C4.5 (ours vs ManyDepth on
+# dynamic points and in the per-category mean) are decided by the claims stage (`python -m
+# depthcast claims` → `results/claims.json`, notebook `claims`), each under both definitions of
+# dynamic points (the renderer's moving objects; every movable-class instance). Shown here: the
 # per-image paired differences those claims rest on, with 95 % bootstrap intervals over the test
 # images (difference = first − second; negative = the first has the lower error), as the stage
 # `intervals_ch4` computed them (`ch4/intervals.csv`).

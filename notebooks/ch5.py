@@ -796,7 +796,8 @@ else:
                for name, t in train_times.items()]
     table(pd.DataFrame(tt_rows), "tab:ch5_train_times",
           f"Wall time of each chapter-5 training stage on this machine, as dvc repro recorded it ({SETUP}); "
-          "thesis: 20 epochs on a GPU (no times reported).")
+          "steps: the run's total (a resumed run's minutes cover its last invocation only, so its s/step is a "
+          "lower bound); thesis: 20 epochs on a GPU (no times reported).")
     curves = {name: RUNS / CHAPTER / name / "dvclive/plots/metrics/train/loss.tsv" for name in train_times}
     curves = {name: pd.read_csv(p, sep="\t") for name, p in curves.items() if p.is_file()}
     if curves:

@@ -73,6 +73,8 @@ def _cpu_with(dotted: str, value):
         ("ch4.object_pose_variants", ["ours", "A5"], "ch4: object_pose_variants: without object poses: A5"),
         ("ch4.diagnosis_variants", ["A5", "A5"], "ch4: diagnosis_variants: a variant is named twice"),
         ("ch4.diagnosis_variants", [], "ch4.diagnosis_variants: List should have at least 1 item"),
+        ("ch4.variants.A7", dict(family="manydepth", ego_level=None, shared_backbone=None, piecewise=None, pyramid=None),
+         "ch4: variants: 'A7' is ours"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):

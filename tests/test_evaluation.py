@@ -468,3 +468,9 @@ def test_improved_gt_is_scored_when_asked(smoke_root, tmp_path):
         dense = kitti_raw.KittiRawDrive.from_folder(smoke_root, folder).depth_gt(frame, cam)
         n = int(rows.query("sequence == @folder and frame == @frame")["n_points"].iloc[0])
         assert n == valid_mask(dense).sum() > _valid_gt(_lidar(smoke_root, folder, frame, cam)).size
+
+
+def test_the_instance_id_encoding_is_the_training_side_s():
+    from depthcast.depthkit.instances import INSTANCE_ID_BASE
+
+    assert ev.INSTANCE_ID_BASE == INSTANCE_ID_BASE

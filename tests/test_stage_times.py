@@ -33,21 +33,23 @@ def test_record_merges_and_keeps_other_stages(tmp_path):
     assert entry["total_minutes"] == 3.0 and entry["machine"]["cpu_count"] == os.cpu_count()
 
 
-@pytest.mark.timeout(120)
 def test_training_times_join_each_run_folder_with_its_stage_record(tmp_path):
     t0 = dt.datetime(2026, 1, 2, 3, 4, tzinfo=dt.timezone.utc)
     record("train_ch6@e2", 120, tmp_path / "bench", now=t0)
     record("train_ch6_single_frame", 30, tmp_path / "bench", now=t0)
-    for name, steps in (("e2", 60), ("single_frame", 35), ("by_hand", 10)):
+    record("train_ch6_pose@ours", 60, tmp_path / "bench", now=t0)
+    for name, steps in (("e2", 60), ("single_frame", 35), ("by_hand", 10), ("pose_ours", 20)):
         (tmp_path / "runs/ch6" / name).mkdir(parents=True)
         (tmp_path / "runs/ch6" / name / "train_metrics.json").write_text(json.dumps({"steps": steps}))
     times = training_times("ch6", tmp_path / "runs", tmp_path / "bench")
     assert times == {"by_hand": {"steps": 10},   # trained outside dvc repro: steps only, no time
                      "e2": {"steps": 60, "minutes": 2.0, "date": "2026-01-02 03:04"},
-                     "single_frame": {"steps": 35, "minutes": 0.5, "date": "2026-01-02 03:04"}}
+                     "single_frame": {"steps": 35, "minutes": 0.5, "date": "2026-01-02 03:04"},
+                     "pose_ours": {"steps": 20, "minutes": 1.0, "date": "2026-01-02 03:04"}}
     assert training_times("ch5", tmp_path / "runs", tmp_path / "bench") == {}
 
 
+@pytest.mark.timeout(120)
 def test_a_command_run_by_dvc_records_its_time_and_a_failed_one_does_not(tmp_path):
     root = Path(__file__).resolve().parents[1]
     env = {**os.environ, "DVC_STAGE": "notebook_ch6", "DVC_ROOT": str(tmp_path)}

@@ -21,8 +21,8 @@ from smoke_pipeline import copy_tree  # noqa: E402  (the files a fresh clone has
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]   # hang guard: ~15 s per dvc status here
 
 CASES = {
-    # dvc exp run -S ch4.variants.A6.piecewise=false: A6 without its instance poses (= A5's switches)
-    "ch4.variants.A6.piecewise": (False, {"train_ch4_instance@A6", "evaluate_ch4_instance@A6", "object_poses_ch4@A6",
+    # dvc exp run -S ch4.variants.A6.ego_level=8: A6 with its ego pose read from P8
+    "ch4.variants.A6.ego_level": (8, {"train_ch4_instance@A6", "evaluate_ch4_instance@A6", "object_poses_ch4@A6",
                                           "diagnose_ch4@A6", "notebook_ch4"}),
     "ch5.variants.ablation_d.automask": (True, {"train_ch5@ablation_d", "evaluate_ch5@ablation_d", "notebook_ch5"}),
     "ch6.variants.e2_vae.steps": (100, {"train_ch6@e2_vae", "evaluate_ch6@e2_vae", "notebook_ch6"}),

@@ -286,6 +286,8 @@ class Ch4Config(Section):
     def _ours_is_a_variant(self) -> "Ch4Config":
         if "ours" not in self.variants or self.variants["ours"].family != "instance_depth":
             raise ValueError("variants: 'ours' (the thesis's full model, A7) must be an instance_depth entry")
+        if "A7" in self.variants:   # A7's results are ours's run, scored under its ablation name
+            raise ValueError("variants: 'A7' is ours (the entry 'ours'); name another variant differently")
         for key in ("object_pose_variants", "diagnosis_variants"):
             names = getattr(self, key)
             unknown = [n for n in names if n not in self.variants]

@@ -58,8 +58,10 @@ def record_from_dvc(seconds: float) -> Path | None:
 
 def training_times(chapter: str, runs: Path, bench: Path = BENCH) -> dict[str, dict]:
     """Per run folder ``runs/<chapter>/<name>``: its steps (``train_metrics.json``) and the wall
-    minutes and date that ``dvc repro`` recorded for its training stage (``train_<chapter>@<name>``
-    or ``train_<chapter>_<name>``; absent for a run trained outside ``dvc repro``).
+    minutes and date that ``dvc repro`` recorded for its training stage (``train_<chapter>@<name>``,
+    ``train_<chapter>_<name>``, or for ``<kind>_<item>`` ``train_<chapter>_<kind>@<item>``, e.g.
+    ``runs/ch5/pose_ours`` by ``train_ch5_pose@ours``; absent for a run trained outside ``dvc repro``).
+    The minutes are the last invocation's: a resumed run's cover only what it trained then.
 
     What the notebooks show as training time: measured time lives here, not in the run folders.
     """
@@ -68,6 +70,10 @@ def training_times(chapter: str, runs: Path, bench: Path = BENCH) -> dict[str, d
     out = {}
     for metrics in sorted((Path(runs) / chapter).glob("*/train_metrics.json")):
         name = metrics.parent.name
-        timed = stages.get(f"train_{chapter}@{name}") or stages.get(f"train_{chapter}_{name}") or {}
+        candidates = [f"train_{chapter}@{name}", f"train_{chapter}_{name}"]
+        kind, _, item = name.partition("_")
+        if item:
+            candidates.append(f"train_{chapter}_{kind}@{item}")
+        timed = next((stages[c] for c in candidates if c in stages), {})
         out[name] = {"steps": int(json.loads(metrics.read_text())["steps"]), **timed}
     return out

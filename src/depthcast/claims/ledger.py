@@ -246,10 +246,10 @@ def _c4_4(root: Path) -> ClaimResult:
        "mean (tab:staticVSdynamic).")
 def _c4_5(root: Path) -> ClaimResult:
     ours, manydepth = per_image("ch4", "ours"), per_image("ch4", "manydepth")
-    return all_of([part for dynamic, _, mean, note in CH4_DEFINITIONS for part in (
+    return all_of([part for dynamic, static, mean, note in CH4_DEFINITIONS for part in (
         paired_improvement(root, manydepth, ours, CH4_METRICS, subset=dynamic, extra=note),
         paired_improvement(root, manydepth, ours, CH4_METRICS, subset=mean,
-                           extra=f"(per-category mean: per image, (static + dynamic) / 2) {note}"))])
+                           extra=f"(per-category mean: per image, ({static} + {dynamic}) / 2) {note}"))])
 
 
 # ------------------------------------------------------------------------------------ chapter 5

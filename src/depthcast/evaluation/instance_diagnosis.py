@@ -22,9 +22,9 @@ probes measure that on the test split, per instance of the target image and per 
   itself (zero motion in the images), beside ``translation_m``, the one predicted from the real
   sources. A head that reads the temporal evidence predicts ~0 for still inputs.
 
-Written to ``results/ch4/diagnosis/<model>.{csv,json}`` for the models with instance poses
-(:data:`depthcast.evaluation.object_poses.MODELS`) and :data:`RIGID_CONTROL`, the same model
-without them (its object motion is the identity: its flow error is the rigid one).
+Written to ``results/ch4/diagnosis/<model>.{csv,json}`` for the variants of
+``ch4.diagnosis_variants``: the models with instance poses and A5, A6 without them (its object
+motion is the identity: its flow error is the rigid one).
 """
 
 from __future__ import annotations
@@ -41,16 +41,13 @@ from depthcast.depthkit.instances import Instances, instances_from_ids
 from depthcast.errors import UserError
 from depthcast.evaluation.depth import item_id
 from depthcast.evaluation.instance_snippets import TestSnippets
-from depthcast.evaluation.object_poses import MODELS, load_study_model
+from depthcast.evaluation.object_poses import load_study_model
 from depthcast.experiments import ch4_instance as ci
 from depthcast.geometry import backproject, invert_intrinsics, source_pixel_coords
 from depthcast.geometry.projection import EPS_DEPTH
 from depthcast.io import atomic_write_json, atomic_write_text
 
 RESULTS = Path("results")
-#: the models probed: those with instance poses, and A5 (A6 without them) as the rigid control
-RIGID_CONTROL = "A5"
-DIAGNOSED = (*MODELS, RIGID_CONTROL)
 
 
 def scale_translation(T: torch.Tensor, scale: float) -> torch.Tensor:
@@ -110,8 +107,9 @@ def diagnose(name: str, params, results: Path = RESULTS, progress: bool = True,
     """Run the probes on ``name``'s test predictions (``model``: that trained model, by default the
     study's ``runs/ch4/<name>``); writes ``results/ch4/diagnosis/<name>.*`` and returns the summary."""
     if model is None:
-        if name not in DIAGNOSED:
-            raise UserError(f"ch4 diagnosis: {name!r} is not probed; choose one of {', '.join(DIAGNOSED)}")
+        names = params.ch4.diagnosis_variants
+        if name not in names:
+            raise UserError(f"ch4 diagnosis: {name!r} is not in ch4.diagnosis_variants; choose one of {', '.join(names)}")
         model = load_study_model(name, params)
     model.eval()
     snippets = TestSnippets(params, "ch4 diagnosis")

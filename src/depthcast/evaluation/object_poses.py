@@ -36,14 +36,14 @@ from depthcast.experiments import ch4_instance as ci
 from depthcast.io import atomic_write_json, atomic_write_text
 
 RESULTS = Path("results")
-#: models with instance poses, and their run dirs (A7 is ours)
-MODELS = {"ours": "ours", "A6": "A6", "insta_dm": "insta_dm"}
 
 
 def load_model(name: str, params) -> torch.nn.Module:
-    if name not in MODELS:
-        raise UserError(f"object poses: {name!r} predicts none; choose one of {', '.join(MODELS)}")
-    return load_study_model(MODELS[name], params)
+    """The trained study model ``name`` of ``ch4.object_pose_variants`` (the models with object poses)."""
+    names = params.ch4.object_pose_variants
+    if name not in names:
+        raise UserError(f"object poses: {name!r} is not in ch4.object_pose_variants; choose one of {', '.join(names)}")
+    return load_study_model(name, params)
 
 
 def load_study_model(run: str, params) -> torch.nn.Module:
