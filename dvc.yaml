@@ -1,7 +1,9 @@
 # The pipeline. Each stage declares exactly the params it reads and depends on the modules that
 # compute its outputs (not on all of src/), so touching one chapter does not rerun another.
 # Shared plumbing is deliberately not a dep: cli.py only dispatches, config.py's schema changes
-# show up in params.yaml, io.py/errors.py do not change what is written.
+# show up in params.yaml, errors.py only words messages (depthcast.pipeline_deps.EXEMPT).
+# Every stage that computes declares `runtime` (device, loader workers, determinism, threads, CPU
+# kernels: one section for all stages), which the entry point applies (src/depthcast/runtime.py).
 # Small results (metrics, tables, figures, executed notebooks) are committed to git
 # (cache: false); big artefacts (data, checkpoints) go to the DVC cache.
 stages:
@@ -18,7 +20,9 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.kitti_root
       - synth.seed
       - synth.kitti
@@ -34,7 +38,9 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.kitti_odometry_root
       - synth.seed
       - synth.kitti_odometry
@@ -50,7 +56,9 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.cityscapes_root
       - synth.seed
       - synth.cityscapes
@@ -66,7 +74,9 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.nyu_v2_root
       - synth.seed
       - synth.nyu_v2
@@ -82,7 +92,9 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.cifar10_root
       - synth.seed
       - synth.cifar10
@@ -98,7 +110,9 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.robotcar_root
       - synth.seed
       - synth.robotcar
@@ -118,8 +132,10 @@ stages:
       - src/depthcast/evaluation/lidar_points.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
+      - src/depthcast/runtime.py
       - data/synth/kitti
     params:
+      - runtime
       - data.kitti_root
       - eval.min_depth
       - eval.max_depth
@@ -166,7 +182,9 @@ stages:
       - src/depthcast/experiments/background.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - eval
       - background
     metrics:
@@ -315,8 +333,10 @@ stages:
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - data/synth/kitti
     params:
+      - runtime
       - data.kitti_root
       - eval.gt
       - eval.min_depth
@@ -351,6 +371,7 @@ stages:
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -359,6 +380,7 @@ stages:
       - data/synth/kitti
       - runs/references/train_mean.json
     params:
+      - runtime
       - data.kitti_root
       - data.height
       - data.width
@@ -391,6 +413,7 @@ stages:
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -399,6 +422,7 @@ stages:
       - data/synth/kitti
       - runs/references/train_mean.json
     params:
+      - runtime
       - data.kitti_root
       - data.height
       - data.width
@@ -423,6 +447,7 @@ stages:
       - src/depthcast/experiments/pretrain.py
       - src/depthcast/io.py
       - src/depthcast/models/encoders.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -430,6 +455,7 @@ stages:
       - src/depthcast/training/loop.py
       - data/synth/cifar10
     params:
+      - runtime
       - seed
       - data.cifar10_root
       - pretrain
@@ -460,6 +486,7 @@ stages:
       - src/depthcast/models/encoders.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -467,6 +494,7 @@ stages:
       - src/depthcast/training/loop.py
       - data/synth/kitti
     params:
+      - runtime
       - seed
       - data.kitti_root
       - data.height
@@ -476,7 +504,6 @@ stages:
       - ch4.loss
       - ch4.train
       - ch4.precision
-      - ch4.threads
       - ch4.stereo
       - ch4.lr_decay_at
       - ch4.augment
@@ -511,6 +538,7 @@ stages:
       - src/depthcast/models/encoders.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -519,6 +547,7 @@ stages:
       - data/synth/kitti
       - runs/ch4/monodepth2
     params:
+      - runtime
       - data.kitti_root
       - data.height
       - data.width
@@ -557,6 +586,7 @@ stages:
       - src/depthcast/models/instance_pose.py
       - src/depthcast/models/instance_segmenter.py
       - src/depthcast/models/pose.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -564,6 +594,7 @@ stages:
       - src/depthcast/training/loop.py
       - data/synth/kitti
     params:
+      - runtime
       - seed
       - data.kitti_root
       - ch4.instance.segmenter
@@ -610,6 +641,7 @@ stages:
         - src/depthcast/models/manydepth.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -620,6 +652,7 @@ stages:
         - runs/ch4/monodepth2/depth_encoder.safetensors
         - runs/ch4/monodepth2/pose_encoder.safetensors
       params:
+        - runtime
         - seed
         - data.kitti_root
         - data.height
@@ -627,7 +660,6 @@ stages:
         - eval
         - ch4.loss
         - ch4.precision
-        - ch4.threads
         - ch4.augment
         - ch4.instance
         - ch4.variants.${key}
@@ -673,6 +705,7 @@ stages:
         - src/depthcast/models/manydepth.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -681,6 +714,7 @@ stages:
         - data/synth/kitti
         - runs/ch4/${key}
       params:
+        - runtime
         - data.kitti_root
         - data.height
         - data.width
@@ -733,6 +767,7 @@ stages:
       - src/depthcast/models/manydepth.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -741,6 +776,7 @@ stages:
       - data/synth/kitti
       - runs/ch4/ours
     params:
+      - runtime
       - data.kitti_root
       - data.height
       - data.width
@@ -796,6 +832,7 @@ stages:
         - src/depthcast/models/manydepth.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -804,6 +841,7 @@ stages:
         - data/synth/kitti
         - runs/ch4/${item}
       params:
+        - runtime
         - data.kitti_root
         - data.height
         - data.width
@@ -860,6 +898,7 @@ stages:
         - src/depthcast/models/manydepth.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -868,6 +907,7 @@ stages:
         - data/synth/kitti
         - runs/ch4/${item}
       params:
+        - runtime
         - data.kitti_root
         - data.height
         - data.width
@@ -889,6 +929,7 @@ stages:
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
+      - src/depthcast/runtime.py
       - results/ch4/per_image/A1.csv
       - results/ch4/per_image/A2.csv
       - results/ch4/per_image/A3.csv
@@ -899,6 +940,8 @@ stages:
       - results/ch4/per_image/ours.csv
       - results/ch4/per_image/insta_dm.csv
       - results/ch4/per_image/manydepth.csv
+    params:
+      - runtime
     outs:
       - results/ch4/intervals.csv:
           cache: false
@@ -939,6 +982,7 @@ stages:
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
       - src/depthcast/report
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -1023,6 +1067,7 @@ stages:
         - src/depthcast/models/forecaster.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -1034,6 +1079,7 @@ stages:
         - runs/ch4/monodepth2/pose_encoder.safetensors
         - runs/ch4/monodepth2/model.safetensors
       params:
+        - runtime
         - seed
         - data.kitti_root
         - data.height
@@ -1043,7 +1089,6 @@ stages:
         - ch5.loss
         - ch5.train
         - ch5.precision
-        - ch5.threads
         - ch5.lr_decay_at
         - ch5.augment
         - ch5.automask_warmup
@@ -1082,6 +1127,7 @@ stages:
         - src/depthcast/models/forecaster.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -1090,6 +1136,7 @@ stages:
         - data/synth/kitti
         - runs/ch5/${key}
       params:
+        - runtime
         - data.kitti_root
         - data.height
         - data.width
@@ -1122,7 +1169,9 @@ stages:
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
     params:
+      - runtime
       - data.kitti_root
       - eval.gt
       - eval.min_depth
@@ -1174,6 +1223,7 @@ stages:
       - src/depthcast/models/manydepth.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -1185,6 +1235,7 @@ stages:
       # depth_t: the chapter-4 baseline
       - runs/ch4/monodepth2
     params:
+      - runtime
       - data.kitti_root
       - data.height
       - data.width
@@ -1258,6 +1309,7 @@ stages:
         - src/depthcast/models/forecaster.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -1269,6 +1321,7 @@ stages:
         - runs/ch4/monodepth2/pose_encoder.safetensors
         - runs/ch4/monodepth2/model.safetensors
       params:
+        - runtime
         - seed
         - data.kitti_odometry_root
         - data.height
@@ -1278,7 +1331,6 @@ stages:
         - ch5.model
         - ch5.loss
         - ch5.precision
-        - ch5.threads
         - ch5.lr_decay_at
         - ch5.augment
         - ch5.automask_warmup
@@ -1311,6 +1363,7 @@ stages:
       - src/depthcast/models/forecaster.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -1320,6 +1373,7 @@ stages:
       - runs/ch5/pose_ours
       - runs/ch5/pose_monodepth2
     params:
+      - runtime
       - data.kitti_odometry_root
       - data.height
       - data.width
@@ -1373,6 +1427,7 @@ stages:
       - src/depthcast/models/forecaster.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -1382,6 +1437,7 @@ stages:
       - runs/ch5/ours_500ms
       - runs/ch5/forecast_monodepth2_500ms
     params:
+      - runtime
       - data.kitti_root
       - data.height
       - data.width
@@ -1429,6 +1485,7 @@ stages:
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
+      - src/depthcast/runtime.py
       - results/ch5/per_image/ours_500ms.csv
       - results/ch5/per_image/forecast_monodepth2_500ms.csv
       - results/ch5/per_image/copy_last_500ms.csv
@@ -1445,6 +1502,8 @@ stages:
       - results/ch5/per_image/ablation_b.csv
       - results/ch5/per_image/ablation_c.csv
       - results/ch5/per_image/ablation_d.csv
+    params:
+      - runtime
     outs:
       - results/ch5/intervals.csv:
           cache: false
@@ -1497,6 +1556,7 @@ stages:
       - runs/ch5                              # training times and curves
       - data/synth/kitti                      # the context frames of fig:icpr_qualitative
     params:
+      - runtime.threads
       - data.kitti_root
       - data.height
       - data.width
@@ -1536,6 +1596,7 @@ stages:
       - src/depthcast/models/forecaster.py
       - src/depthcast/models/pose.py
       - src/depthcast/models/stdepthformer.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -1545,6 +1606,7 @@ stages:
       # the trained baseline's pose encoder: the triplet pose network starts from it (cpu / smoke)
       - runs/ch4/monodepth2/pose_encoder.safetensors
     params:
+      - runtime
       - seed
       - data.kitti_root
       - data.height
@@ -1553,7 +1615,6 @@ stages:
       - ch6.loss
       - ch6.train
       - ch6.precision
-      - ch6.threads
       - ch6.lr_decay_at
       - ch6.augment
       - ch6.automask_warmup_share
@@ -1583,6 +1644,7 @@ stages:
         - src/depthcast/models/forecaster.py
         - src/depthcast/models/pose.py
         - src/depthcast/models/stdepthformer.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -1594,6 +1656,7 @@ stages:
         # ch6.warm_start: every variant starts from the single-frame model's tensors that fit
         - runs/ch6/single_frame/model.safetensors
       params:
+        - runtime
         - seed
         - data.kitti_root
         - data.height
@@ -1603,7 +1666,6 @@ stages:
         - ch6.loss
         - ch6.train
         - ch6.precision
-        - ch6.threads
         - ch6.lr_decay_at
         - ch6.augment
         - ch6.automask_warmup_share
@@ -1642,6 +1704,7 @@ stages:
         - src/depthcast/models/pose.py
         - src/depthcast/models/registry.py
         - src/depthcast/models/stdepthformer.py
+        - src/depthcast/runtime.py
         - src/depthcast/training/__init__.py
         - src/depthcast/training/checkpoint.py
         - src/depthcast/training/curves.py
@@ -1650,6 +1713,7 @@ stages:
         - data/synth/kitti
         - runs/ch6/${key}
       params:
+        - runtime
         - seed
         - data.kitti_root
         - data.height
@@ -1657,7 +1721,6 @@ stages:
         - eval
         - ch6.context
         - ch6.model
-        - ch6.threads
         - ch6.vae_samples
         - ch6.variants.${key}
       outs:
@@ -1704,6 +1767,7 @@ stages:
       - src/depthcast/models/pose.py
       - src/depthcast/models/registry.py
       - src/depthcast/models/stdepthformer.py
+      - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
       - src/depthcast/training/checkpoint.py
       - src/depthcast/training/curves.py
@@ -1719,13 +1783,13 @@ stages:
       - runs/ch4/manydepth/model.safetensors
       - runs/ch4/manydepth/model.json
     params:
+      - runtime
       - seed
       - data
       - eval
       - ch4.instance.manydepth
       - ch6.context
       - ch6.model
-      - ch6.threads
       - ch6.generalisation
       - ch6.variants.inference_only
       - ch6.single_frame
@@ -1743,6 +1807,7 @@ stages:
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
       - src/depthcast/metrics/depth.py
+      - src/depthcast/runtime.py
       - results/ch6/per_image
       - results/ch6/metrics/generalisation
       - results/ch5/per_image/ours_500ms.csv
@@ -1750,6 +1815,7 @@ stages:
       - results/ch4/per_image/manydepth.csv
       - results/ch4/per_image/ours.csv
     params:
+      - runtime
       - ch6.generalisation.variants
     outs:
       - results/ch6/intervals.csv:
@@ -1778,6 +1844,7 @@ stages:
       - results/ch4/metrics/ours.json
       - runs/ch6                                          # training times
     params:
+      - runtime.threads
       - data.height
       - data.width
       - ch6
@@ -1811,9 +1878,11 @@ stages:
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/robotcar
     params:
+      - runtime
       - data.robotcar_root
       - ch3_adapter.seed
       - ch3_adapter.height
@@ -1836,9 +1905,11 @@ stages:
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/robotcar
     params:
+      - runtime
       - data.robotcar_root
       - ch3_adapter.seed
       - ch3_adapter.height
@@ -1862,11 +1933,13 @@ stages:
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/robotcar
       - runs/ch3_adapter/segmenter
       - runs/ch3_adapter/cyclegan
     params:
+      - runtime
       - data.robotcar_root
       - ch3_adapter.seed
       - ch3_adapter.height
@@ -1892,10 +1965,12 @@ stages:
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/robotcar
       - runs/ch3_adapter/segmenter
     params:
+      - runtime
       - data.robotcar_root
       - ch3_adapter.seed
       - ch3_adapter.height
@@ -1924,9 +1999,11 @@ stages:
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/robotcar
     params:
+      - runtime
       - data.robotcar_root
       - ch3_adapter.test_generator_seed
       - ch3_adapter.height
@@ -1954,6 +2031,7 @@ stages:
       - src/depthcast/models/adapter.py
       - src/depthcast/models/gan.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/robotcar
       - runs/ch3_adapter/segmenter
@@ -1962,6 +2040,7 @@ stages:
       - runs/ch3_adapter/end_to_end
       - runs/ch3_adapter/test_generator
     params:
+      - runtime
       - data.robotcar_root
       - ch3_adapter.height
       - ch3_adapter.width
@@ -2066,9 +2145,11 @@ stages:
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/nyu_v2
     params:
+      - runtime
       - data.nyu_v2_root
       - ch3.seed
       - ch3.gan
@@ -2109,9 +2190,11 @@ stages:
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/cityscapes
     params:
+      - runtime
       - data.cityscapes_root
       - ch3.seed
       - ch3.city_height
@@ -2141,10 +2224,12 @@ stages:
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/cityscapes
       - runs/ch3/segmenter
     params:
+      - runtime
       - data.cityscapes_root
       - ch3.seed
       - ch3.city_height
@@ -2192,10 +2277,12 @@ stages:
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
       - src/depthcast/models/spade.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/cityscapes
       - runs/ch3/segmenter
     params:
+      - runtime
       - data.cityscapes_root
       - ch3.seed
       - ch3.city_height
@@ -2230,9 +2317,11 @@ stages:
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/cityscapes
     params:
+      - runtime
       - data.cityscapes_root
       - ch3.seed
       - ch3.city_height
@@ -2273,9 +2362,11 @@ stages:
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/cifar10
     params:
+      - runtime
       - data.cifar10_root
       - ch3.seed
       - ch3.classifier
@@ -2304,10 +2395,12 @@ stages:
       - src/depthcast/models/gan.py
       - src/depthcast/models/pix2pix.py
       - src/depthcast/models/segmentation.py
+      - src/depthcast/runtime.py
       - src/depthcast/training
       - data/synth/cifar10
       - runs/ch3/classifier
     params:
+      - runtime
       - data.cifar10_root
       - ch3.seed
       - ch3.gan

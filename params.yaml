@@ -3,6 +3,12 @@
 # Every value is materialised here; edit freely (or `dvc exp run -S key=value`).
 preset: cpu
 seed: 0
+runtime:
+  device: cpu
+  num_workers: 0
+  deterministic: true
+  threads: 2
+  cpu_capability: avx2
 data:
   kitti_root: data/synth/kitti
   kitti_odometry_root: data/synth/kitti_odometry
@@ -49,16 +55,6 @@ synth:
     width: 128
     train_frames: 160
     test_frames: 40
-train:
-  batch_size: 8
-  lr: 0.0001
-  weight_decay: 0.0
-  max_steps: 2000
-  checkpoint_every: 200
-  log_every: 10
-  num_workers: 0
-  device: cpu
-  deterministic: true
 eval:
   min_depth: 0.001
   max_depth: 80.0
@@ -93,9 +89,6 @@ ch3_adapter:
       max_steps: 300
       checkpoint_every: 100
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   cyclegan:
     ngf: 16
     ndf: 16
@@ -114,9 +107,6 @@ ch3_adapter:
       max_steps: 300
       checkpoint_every: 100
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   adapter:
     width: 8
     levels: 3
@@ -130,9 +120,6 @@ ch3_adapter:
       max_steps: 300
       checkpoint_every: 100
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   end_to_end:
     lambda_adapter: 1.0
     train:
@@ -142,9 +129,6 @@ ch3_adapter:
       max_steps: 300
       checkpoint_every: 100
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
 ch3:
   seed: 0
   city_height: 32
@@ -177,9 +161,6 @@ ch3:
       max_steps: 150
       checkpoint_every: 150
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   segmenter:
     encoder: resnet18
     encoder_width: 16
@@ -196,9 +177,6 @@ ch3:
       max_steps: 300
       checkpoint_every: 300
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   label2image:
     ngf: 16
     ndf: 16
@@ -222,9 +200,6 @@ ch3:
       max_steps: 300
       checkpoint_every: 300
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   high_resolution:
     architectures:
     - pix2pixhd
@@ -244,9 +219,6 @@ ch3:
       max_steps: 150
       checkpoint_every: 150
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   image2label:
     ngf: 16
     ndf: 16
@@ -262,9 +234,6 @@ ch3:
       max_steps: 300
       checkpoint_every: 300
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
   classifier:
     width: 16
     train:
@@ -274,9 +243,6 @@ ch3:
       max_steps: 300
       checkpoint_every: 300
       log_every: 25
-      num_workers: 0
-      device: cpu
-      deterministic: true
   single_label:
     size: 16
     z_dim: 30
@@ -293,9 +259,6 @@ ch3:
       max_steps: 600
       checkpoint_every: 600
       log_every: 25
-      num_workers: 0
-      device: cpu
-      deterministic: true
 pretrain:
   encoder: resnet18
   size: 32
@@ -306,9 +269,6 @@ pretrain:
     max_steps: 600
     checkpoint_every: 200
     log_every: 25
-    num_workers: 0
-    device: cpu
-    deterministic: true
 ch4:
   model:
     encoder: resnet18
@@ -338,11 +298,7 @@ ch4:
     max_steps: 1000
     checkpoint_every: 100
     log_every: 25
-    num_workers: 0
-    device: cpu
-    deterministic: true
   precision: fp32
-  threads: 2
   stereo: false
   lr_decay_at: 0.75
   augment: true
@@ -362,9 +318,6 @@ ch4:
       max_steps: 150
       checkpoint_every: 50
       log_every: 10
-      num_workers: 0
-      device: cpu
-      deterministic: true
     ours:
       fpn:
         backbone: resnet18
@@ -410,9 +363,6 @@ ch4:
         max_steps: 320
         checkpoint_every: 80
         log_every: 20
-        num_workers: 0
-        device: cpu
-        deterministic: true
   variants:
     ours:
       family: instance_depth
@@ -515,11 +465,7 @@ ch5:
     max_steps: 30
     checkpoint_every: 30
     log_every: 5
-    num_workers: 0
-    device: cpu
-    deterministic: true
   precision: fp32
-  threads: 2
   lr_decay_at: 0.75
   augment: true
   automask_warmup: 10
@@ -603,9 +549,6 @@ ch5:
       max_steps: 30
       checkpoint_every: 30
       log_every: 5
-      num_workers: 0
-      device: cpu
-      deterministic: true
 ch6:
   context: 4
   model:
@@ -658,11 +601,7 @@ ch6:
     max_steps: 35
     checkpoint_every: 35
     log_every: 5
-    num_workers: 0
-    device: cpu
-    deterministic: true
   precision: fp32
-  threads: 2
   lr_decay_at: 0.75
   augment: true
   automask_warmup_share: 0.3333333333333333

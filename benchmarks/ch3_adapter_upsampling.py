@@ -54,7 +54,7 @@ def run(cfg, timeit) -> dict:
                 train(p, out=run_dir)
                 minutes[step] = round((time.perf_counter() - start) / 60, 2)
                 atomic_write_json(times_path, minutes)
-        device = choose_device(c.segmenter.train.device)
+        device = choose_device(p.runtime.device)
         day, night = ca.load_test_pairs(p.data.root("robotcar"), (c.height, c.width))
         day_x, night_x = ca.to_tensor(day.images), ca.to_tensor(night.images)
         generated_x = ca.translate(ca.trained_generator(c, "test_generator").to(device), day_x, device)

@@ -94,14 +94,15 @@ def configured(name: str):
     ch = params.ch4
     weights = str(encoder_weights_path(c["encoder"])) if c["init"] == "crops" else None
     cfg = ch.model_copy(update=dict(
-        precision=c["precision"], threads=c["threads"], stereo=c["stereo"], lr_decay_at=c["lr_decay_at"],
+        precision=c["precision"], stereo=c["stereo"], lr_decay_at=c["lr_decay_at"],
         automask_warmup=c["automask_warmup"],
         model=ch.model.model_copy(update=dict(encoder=c["encoder"], pose_encoder=c["encoder"],
                                               encoder_weights=weights, pose_weights=weights,
                                               initial_sigmoid=c["initial_sigmoid"], min_depth=c["min_depth"])),
         train=ch.train.model_copy(update=dict(max_steps=c["steps"], lr=c["lr"], batch_size=c["batch_size"],
                                               log_every=25, checkpoint_every=100))))
-    return params.model_copy(update=dict(ch4=cfg)), cfg
+    runtime = params.runtime.model_copy(update=dict(threads=c["threads"]))
+    return params.model_copy(update=dict(ch4=cfg, runtime=runtime)), cfg
 
 
 def _tsv(path: Path) -> list[tuple[int, float]]:
@@ -161,6 +162,9 @@ def run(cfg, timeit) -> dict:
         run_dir = RUNS / name
         if name not in STOPPED and not (run_dir / ch4.WEIGHTS_NAME).is_file():
             start = time.perf_counter()
+            import torch   # the arm's own thread count (the bench command applied params.yaml's runtime)
+
+            torch.set_num_threads(params.runtime.threads)
             ch4.train(params, cfg=c, run_dir=run_dir, validate_every=100)
             (run_dir / "wall_seconds.txt").write_text(f"{time.perf_counter() - start:.1f}\n")
     for name in CONFIGS:

@@ -182,7 +182,7 @@ def supervised_loss(model, batch):
 def _as_the_baseline(params):
     """The baseline stage's threads, seed, initial network and training snippets (with the truth added)."""
     cfg = params.ch4
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(params.runtime.threads)
     torch.manual_seed(params.seed)
     model = ch4.build_model(cfg)
     frames = FramesWithDepth(params.data.root("kitti"), params.data.height, params.data.width)
@@ -195,7 +195,8 @@ def supervised_bound(params) -> dict:
     """Part 2: the baseline's depth network trained on the true depth, scored by the pipeline's evaluation."""
     cfg, model, dataset = _as_the_baseline(params)
     run_dir = RUNS / f"si{SI_LAMBDA:g}"
-    minutes = _train(model, supervised_loss, dataset, cfg, run_dir, params.seed, scheduler_factory=_schedule(cfg))
+    minutes = _train(model, supervised_loss, dataset, cfg, run_dir, params.seed, runtime=params.runtime,
+                     scheduler_factory=_schedule(cfg))
     return {"loss": f"mean(d^2) - {SI_LAMBDA:g} mean(d)^2, d = log D - log D_true, every scale",
             "steps": cfg.train.max_steps, "batch_size": cfg.train.batch_size, "train_minutes": minutes,
             **_scores(model, run_dir, params, "supervised_bound")}
@@ -238,8 +239,8 @@ def true_pose_bound(params) -> dict:
     cfg, model, dataset = _as_the_baseline(params)
     loss = TruePoseLoss(cfg)
     run_dir = RUNS / "true_pose"
-    minutes = _train(model, loss, dataset, cfg, run_dir, params.seed, on_step_start=loss.at_step,
-                     scheduler_factory=_schedule(cfg))
+    minutes = _train(model, loss, dataset, cfg, run_dir, params.seed, runtime=params.runtime,
+                     on_step_start=loss.at_step, scheduler_factory=_schedule(cfg))
     return {"steps": cfg.train.max_steps, "batch_size": cfg.train.batch_size, "train_minutes": minutes,
             **_scores(model, run_dir, params, "true_pose_bound")}
 

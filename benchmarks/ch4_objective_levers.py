@@ -125,7 +125,7 @@ def train_arm(params, name: str, arm: Arm) -> dict:
     train = cfg.train.model_copy(update={"max_steps": arm.steps} if arm.steps else {})
     cfg = cfg.model_copy(update={"train": train})
     spec = SnippetSpec(f"ch4_{name}", inputs=(0,), targets=(0,), sources={0: arm.sources})
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(params.runtime.threads)
     torch.manual_seed(params.seed)
     model = ch4.build_model(cfg)
     if arm.loss_size is None:
@@ -136,7 +136,8 @@ def train_arm(params, name: str, arm: Arm) -> dict:
     loss = family_loss(model, Objective(spec, ObjectiveOptions.from_config(cfg.loss), cfg.precision,
                                         cfg.automask_warmup))
     run_dir = RUNS / name
-    minutes = bounds._train(model, loss, dataset, cfg, run_dir, params.seed, on_step_start=loss.at_step,
+    minutes = bounds._train(model, loss, dataset, cfg, run_dir, params.seed, runtime=params.runtime,
+                            on_step_start=loss.at_step,
                             scheduler_factory=bounds._schedule(cfg), validate=ch4.TrainValidation(params),
                             validate_every=cfg.train.checkpoint_every)
     timing = json.loads((run_dir / "bench_minutes.json").read_text())

@@ -146,7 +146,7 @@ def run(cfg, timeit) -> dict:
     options = ObjectiveOptions.from_config(ch.loss)
     B = ch.train.batch_size
     cores = os.cpu_count() or 1
-    chosen = dict(precision=ch.precision, threads=ch.threads, channels_last=False)
+    chosen = dict(precision=ch.precision, threads=params.runtime.threads, channels_last=False)
     before = dict(BEFORE, threads=cores)
     results = {"batch_size": B, "encoder": ch.model.encoder, "before": before, "chosen": chosen,
                "steps": {}, "inference": {}}

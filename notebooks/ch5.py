@@ -792,7 +792,7 @@ if not train_times:
 else:
     tt_rows = [{"run": name, "stage minutes": t.get("minutes", np.nan), "steps": t["steps"],
                 "s/step": 60 * t["minutes"] / t["steps"] if "minutes" in t and t["steps"] else np.nan,
-                "recorded": t.get("date", "not run by dvc repro"), "torch threads": params.ch5.threads}
+                "recorded": t.get("date", "not run by dvc repro"), "torch threads": params.runtime.threads}
                for name, t in train_times.items()]
     table(pd.DataFrame(tt_rows), "tab:ch5_train_times",
           f"Wall time of each chapter-5 training stage on this machine, as dvc repro recorded it ({SETUP}); "

@@ -451,7 +451,7 @@ else:
 if train_times:
     # the stage's wall time as dvc repro recorded it (results/bench/stage_times_ch6.json), not the run folder's
     tt = pd.DataFrame([{"variant": k, "steps": v["steps"], "stage minutes": v.get("minutes", np.nan),
-                        "recorded": v.get("date", "not run by dvc repro"), "threads": params.ch6.threads}
+                        "recorded": v.get("date", "not run by dvc repro"), "threads": params.runtime.threads}
                        for k, v in train_times.items()])
     display(HTML(tt.style.format(precision=2).hide(axis="index").set_uuid("ch6_train_time").to_html()))
 else:

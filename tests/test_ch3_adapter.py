@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch import nn
 
-from depthcast.config import ConfigError, TrainConfig, preset, validate
+from depthcast.config import ConfigError, RuntimeConfig, TrainConfig, preset, validate
 from depthcast.data.formats.robotcar import RobotCarWriter
 from depthcast.errors import UserError
 from depthcast.experiments import ch3_adapter as ch3
@@ -254,9 +254,11 @@ def test_deeplab_is_the_library_model_with_the_narrow_encoder_and_its_features()
 
 # ------------------------------------------------------------------------------- training loop
 
+TOY_RUNTIME = RuntimeConfig(device="cpu", num_workers=0, deterministic=True, threads=1, cpu_capability="auto")
+
+
 def _toy_gan(tmp_path, steps: int, name: str = "run"):
-    cfg = TrainConfig(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=steps, checkpoint_every=3, log_every=1,
-                      num_workers=0, device="cpu", deterministic=True)
+    cfg = TrainConfig(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=steps, checkpoint_every=3, log_every=1)
     torch.manual_seed(0)
     cg = CycleGAN(ngf=4, ndf=4, n_blocks=1, d_layers=2, pool_size=3, pool_shape=(16, 16))
     opts = {"generators": torch.optim.Adam(cg.generators(), lr=2e-4, betas=(0.5, 0.999)),
@@ -265,7 +267,7 @@ def _toy_gan(tmp_path, steps: int, name: str = "run"):
     g = torch.Generator().manual_seed(1)
     data = ch3.Unpaired(torch.rand(6, 3, 24, 24, generator=g), torch.rand(5, 3, 24, 24, generator=g) * 0.3, crop=16)
     return fit_alternating(cg, opts, lambda m, b, u: ch3.cyclegan_step(m, *b, u), data, cfg, tmp_path / name,
-                           seed=0, schedulers=scheds)
+                           seed=0, runtime=TOY_RUNTIME, schedulers=scheds)
 
 
 def test_alternating_loop_resumes_exactly(tmp_path):
@@ -457,20 +459,20 @@ def test_missing_weights_name_the_stage(tmp_path, monkeypatch):
 _DDP_SCRIPT = '''
 import os, sys, torch
 torch.set_num_threads(1)
-from depthcast.config import TrainConfig
+from depthcast.config import RuntimeConfig, TrainConfig
 from depthcast.experiments import ch3_adapter as ch3
 from depthcast.models.gan import CycleGAN
 from depthcast.training import state_dict_sha256
 from depthcast.training.adversarial import fit_alternating
-cfg = TrainConfig(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=3, checkpoint_every=2, log_every=1,
-                  num_workers=0, device="cpu", deterministic=True)
+cfg = TrainConfig(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=3, checkpoint_every=2, log_every=1)
+runtime = RuntimeConfig(device="cpu", num_workers=0, deterministic=True, threads=1, cpu_capability="auto")
 torch.manual_seed(0)
 cg = CycleGAN(ngf=4, ndf=4, n_blocks=1, d_layers=2, pool_size=2, pool_shape=(16, 16))
 opts = {"generators": torch.optim.Adam(cg.generators(), lr=2e-4),
         "discriminators": torch.optim.Adam(cg.discriminators(), lr=2e-4)}
 g = torch.Generator().manual_seed(1)
 data = ch3.Unpaired(torch.rand(6, 3, 24, 24, generator=g), torch.rand(5, 3, 24, 24, generator=g), crop=16)
-fit_alternating(cg, opts, lambda m, b, u: ch3.cyclegan_step(m, *b, u), data, cfg, sys.argv[1], seed=0)
+fit_alternating(cg, opts, lambda m, b, u: ch3.cyclegan_step(m, *b, u), data, cfg, sys.argv[1], seed=0, runtime=runtime)
 weights = {k: v for k, v in cg.state_dict().items() if "pool" not in k}   # pools differ per rank by design
 print(f"RANK {os.environ['RANK']} {state_dict_sha256(weights)}", flush=True)
 '''

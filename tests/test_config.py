@@ -36,18 +36,32 @@ def _cpu_with(dotted: str, value):
 @pytest.mark.parametrize(
     "key, value, expected",
     [
-        ("train.lr", -1e-3, "train.lr: Input should be greater than 0"),
-        ("train.batch_size", 0, "train.batch_size: Input should be greater than 0"),
-        ("train.batch_size", 8.0, "train.batch_size: Input should be a valid integer"),
-        ("train.lr", "0.001", "train.lr: Input should be a valid number"),
+        ("ch4.train.lr", -1e-3, "ch4.train.lr: Input should be greater than 0"),
+        ("ch4.train.batch_size", 0, "ch4.train.batch_size: Input should be greater than 0"),
+        ("ch4.train.batch_size", 8.0, "ch4.train.batch_size: Input should be a valid integer"),
+        ("ch4.train.lr", "0.001", "ch4.train.lr: Input should be a valid number"),
         ("eval.max_depth", float("inf"), "eval.max_depth: Input should be a finite number"),
         ("data.width", 330, "data.width: must be a multiple of 32"),
         ("synth.kitti.frames", 4, "synth.kitti.frames: Input should be greater than or equal to 16"),
         ("synth.kitti.stop_drives", 99, "synth.kitti: stop_drives (99) cannot exceed train_drives"),
         ("eval.max_depth", 1e-4, "eval: max_depth (0.0001) must exceed min_depth"),
-        ("train.learning_rate", 1e-3, "train.learning_rate: unknown key"),
-        ("train.lr", KeyError, "train.lr: missing key"),
+        ("ch4.train.learning_rate", 1e-3, "ch4.train.learning_rate: unknown key"),
+        ("ch4.train.lr", KeyError, "ch4.train.lr: missing key"),
         ("seed", 2**63, "seed: Input should be less than 9223372036854775808"),   # torch.manual_seed would overflow
+        # one runtime section for every stage; its keys are gone from the per-model sections
+        ("runtime.threads", 0, "runtime.threads: Input should be greater than 0"),
+        ("runtime.threads", 2.0, "runtime.threads: Input should be a valid integer"),
+        ("runtime.num_workers", -1, "runtime.num_workers: Input should be greater than or equal to 0"),
+        ("runtime.device", "gpu", "runtime.device: Input should be 'auto', 'cpu' or 'cuda'"),
+        ("runtime.deterministic", "yes", "runtime.deterministic: Input should be a valid boolean"),
+        ("runtime.cpu_capability", "avx1024", "runtime.cpu_capability: Input should be 'auto', 'default', 'avx2' or"),
+        ("runtime.cpu_capability", "AVX2", "runtime.cpu_capability: Input should be 'auto', 'default', 'avx2' or"),
+        ("runtime.cpu_capability", KeyError, "runtime.cpu_capability: missing key"),
+        ("runtime", KeyError, "runtime: missing key"),
+        ("ch4.train.device", "cpu", "ch4.train.device: unknown key"),
+        ("ch3.depth.train.num_workers", 0, "ch3.depth.train.num_workers: unknown key"),
+        ("ch5.threads", 2, "ch5.threads: unknown key"),
+        ("train", {"device": "cpu"}, "train: unknown key"),
         ("ch3.seed", -1, "ch3.seed: Input should be greater than or equal to 0"),
         # chapter 5 starts from the chapter-4 decoder: another depth range would change its units
         ("ch5.model.min_depth", 0.1, "<root>: ch5.model.min_depth / max_depth (0.1, 100.0) must be ch4.model's"),
@@ -86,7 +100,7 @@ def test_bad_values_name_the_key(key, value, expected):
 
 
 def test_cli_rejects_bad_params_before_any_work(tmp_path):
-    raw = _cpu_with("train.lr", -0.5)
+    raw = _cpu_with("ch4.train.lr", -0.5)
     bad = tmp_path / "params.yaml"
     bad.write_text(yaml.safe_dump(raw))
     out = tmp_path / "results"
@@ -94,7 +108,7 @@ def test_cli_rejects_bad_params_before_any_work(tmp_path):
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "train.lr" in lines[0] and "greater than 0" in lines[0], proc.stderr
+    assert len(lines) == 1 and "ch4.train.lr" in lines[0] and "greater than 0" in lines[0], proc.stderr
     assert not out.exists()
 
 
@@ -135,17 +149,46 @@ def test_missing_and_malformed_files_are_one_line_errors(tmp_path):
 
 
 def test_params_are_read_as_yaml_1_2_like_dvc(tmp_path):
-    # `dvc exp run -S train.lr=1e-5` writes "1e-05", which YAML 1.1 would read as a string
+    # `dvc exp run -S ch4.train.lr=2e-5` writes "2e-05", which YAML 1.1 would read as a string
     path = tmp_path / "params.yaml"
-    path.write_text(dump_params(preset("cpu")).replace("lr: 0.0001", "lr: 1e-05"))
-    assert load_params(path).train.lr == 1e-5
+    path.write_text(dump_params(preset("cpu")).replace("lr: 0.0002\n", "lr: 2e-05\n"))
+    assert load_params(path).ch4.train.lr == 2e-5
     # ... and YAML 1.1 would read `yes` as true where DVC (YAML 1.2) sees the string "yes"
     path.write_text(dump_params(preset("cpu")).replace("deterministic: true", "deterministic: yes"))
-    with pytest.raises(ConfigError, match="train.deterministic: Input should be a valid boolean"):
+    with pytest.raises(ConfigError, match="runtime.deterministic: Input should be a valid boolean"):
         load_params(path)
     path.write_text(dump_params(preset("cpu")) + "seed: 3\n")
     with pytest.raises(ConfigError, match='duplicate key "seed"'):
         load_params(path)
+
+
+RUNTIME_KEYS = {"device", "num_workers", "deterministic", "threads", "cpu_capability"}
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_the_runtime_keys_live_in_the_runtime_section_only(name):
+    """One runtime section for every stage (issue 19): none of its keys under any other section."""
+    def keys_outside_runtime(node, path=""):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                here = f"{path}.{k}" if path else k
+                if here == "runtime":
+                    continue
+                if k in RUNTIME_KEYS:
+                    yield here
+                yield from keys_outside_runtime(v, here)
+
+    raw = preset(name).model_dump()
+    assert list(keys_outside_runtime(raw)) == []
+    assert set(raw["runtime"]) == RUNTIME_KEYS
+
+
+def test_the_presets_runtime():
+    """cpu: the committed results' set-up (two threads, AVX2 kernels); smoke runs on any CPU; paper on GPUs."""
+    cpu, smoke, paper = (preset(n).runtime for n in ("cpu", "smoke", "paper"))
+    assert (cpu.device, cpu.num_workers, cpu.deterministic, cpu.threads, cpu.cpu_capability) == ("cpu", 0, True, 2, "avx2")
+    assert smoke.model_copy(update=dict(cpu_capability="avx2")) == cpu and smoke.cpu_capability == "auto"
+    assert (paper.device, paper.deterministic, paper.cpu_capability) == ("auto", False, "auto")
 
 
 def test_the_cpu_depth_floor_reaches_every_model_that_starts_from_the_baseline():

@@ -275,10 +275,10 @@ def test_on_step_start_gets_the_steps_done_also_after_a_resume(tmp_path):
     seen: list[int] = []
     for max_steps in (3, 5):  # the second call resumes from the first's final checkpoint
         cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=max_steps, checkpoint_every=1,
-                          log_every=1, num_workers=0, device="cpu", deterministic=True)
+                          log_every=1)
         torch.manual_seed(0)
         fit(toy.build_model(0.0), loss_fn, toy.ToyDataset(), cfg, tmp_path / "run", seed=0,
-            on_step_start=seen.append)
+            runtime=toy.RUNTIME, on_step_start=seen.append)
     assert seen == [0, 1, 2, 3, 4]
 
 
@@ -288,13 +288,12 @@ def test_ema_is_the_exponential_average_of_the_steps_and_lives_in_the_checkpoint
     from depthcast.config import TrainConfig
     from depthcast.training import RAW_WEIGHTS_NAME
 
-    cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=4, checkpoint_every=2, log_every=1,
-                      num_workers=0, device="cpu", deterministic=True)
+    cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=4, checkpoint_every=2, log_every=1)
     torch.manual_seed(0)
     model = toy.build_model(0.0)
     history = []
     metrics = fit(model, lambda net, b: (torch.nn.functional.mse_loss(net(b[0]), b[1]), {}), toy.ToyDataset(), cfg,
-                  tmp_path / "run", seed=0, ema_decay=0.5,
+                  tmp_path / "run", seed=0, runtime=toy.RUNTIME, ema_decay=0.5,
                   on_step_end=lambda step, loss: history.append({k: v.clone() for k, v in model.state_dict().items()}))
     expected = dict(history[0])
     for state in history[1:]:
@@ -308,7 +307,7 @@ def test_ema_is_the_exponential_average_of_the_steps_and_lives_in_the_checkpoint
     assert ckpt["ema_decay"] == 0.5 and int(ckpt["ema"]["n_averaged"]) == 4
     with pytest.raises(ConfigError, match="ema_decay"):   # resuming with another decay is refused
         fit(model, lambda net, b: (net(b[0]).mean(), {}), toy.ToyDataset(), cfg.model_copy(update=dict(max_steps=6)),
-            tmp_path / "run", seed=0, ema_decay=0.9)
+            tmp_path / "run", seed=0, runtime=toy.RUNTIME, ema_decay=0.9)
 
 
 INSTANCE_TOY = Path(__file__).with_name("instance_study_toy.py")

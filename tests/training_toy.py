@@ -23,8 +23,11 @@ from torch.utils.data import Dataset
 
 torch.set_num_threads(1)  # 2-process runs on a 2-core machine: one thread each
 
-from depthcast.config import TrainConfig  # noqa: E402
+from depthcast.config import RuntimeConfig, TrainConfig  # noqa: E402
 from depthcast.training import NonFiniteLossError, fit, seed_everything  # noqa: E402
+
+# the toy runs in one thread on the CPU, deterministically (what params.yaml's runtime section says for a stage)
+RUNTIME = RuntimeConfig(device="cpu", num_workers=0, deterministic=True, threads=1, cpu_capability="auto")
 
 N_SAMPLES, N_IN = 64, 4
 
@@ -78,8 +81,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> dict:
     args = parse(argv)
     cfg = TrainConfig(batch_size=args.batch_size, lr=args.lr, weight_decay=1e-4, max_steps=args.max_steps,
-                      checkpoint_every=args.checkpoint_every, log_every=args.log_every,
-                      num_workers=args.num_workers, device="cpu", deterministic=True)
+                      checkpoint_every=args.checkpoint_every, log_every=args.log_every)
+    runtime = RUNTIME.model_copy(update=dict(num_workers=args.num_workers))
     seed_everything(args.seed)  # model init is the caller's, so seed before building
     model = build_model(args.dropout)
     calls = {"n": 0}
@@ -104,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     rank = int(os.environ.get("RANK", "0"))
     run_dir = os.path.join(args.run_dir, f"rank{rank}") if args.per_rank_dir else args.run_dir
-    result = fit(model, loss_fn, ToyDataset(args.augment), cfg, run_dir, seed=args.seed,
+    result = fit(model, loss_fn, ToyDataset(args.augment), cfg, run_dir, seed=args.seed, runtime=runtime,
                  on_step_end=on_step_end)
     if rank == 0:
         print("RESULT " + json.dumps(result), flush=True)

@@ -36,6 +36,7 @@ def machine() -> dict:
     return {
         "platform": platform.platform(), "cpu": cpu, "cpu_count": os.cpu_count(),
         "python": platform.python_version(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),   # the kernels runtime.cpu_capability pins
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
     }
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from depthcast.config import DATASETS, DEFAULT_PARAMS, PRESETS, ConfigError, dump_params, load_params, preset
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.runtime import apply as apply_runtime
 from depthcast.stage_resume import prepare_from_dvc
 from depthcast.stage_times import record_from_dvc
 
@@ -103,7 +104,7 @@ def _ch4_segmenter(args) -> int:
 
     p = load_params(args.params)
     section = dict(p.ch4.instance.segmenter, kitti_root=str(p.data.root("kitti")), seed=p.seed)
-    quality = ch4_segmenter.train(section)
+    quality = ch4_segmenter.train(section, p.runtime)
     out = Path("results/ch4/segmenter") / ch4_segmenter.QUALITY_NAME   # the small copy kept in git
     atomic_write_json(out, quality)
     fmt = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731  (None: no such instance in the test images)
@@ -449,11 +450,23 @@ def _bad_weights_file(err: BaseException) -> str | None:
 
 RESUMABLE = {"train"}  # commands whose run folders persist in dvc.yaml
 
+# The commands that compute: params.yaml's ``runtime`` section is applied to their process before
+# anything else (runtime.py; it must precede torch's import), and each of their stages declares
+# ``runtime`` in dvc.yaml (tests/test_runtime.py). The others compute nothing that it changes:
+# ``validate`` only reads, and a notebook renders what the stages wrote.
+RUNTIME_COMMANDS = frozenset({
+    "background", "prepare", "lidar-points", "intervals", "pretrain", "train", "ch5-pose", "ch5-diagnose",
+    "ch5-references", "ch6-evaluate", "ch6-generalise", "ch4-segmenter", "ch4-object-poses", "ch4-diagnose",
+    "bench", "evaluate", "reference", "ch3-adapter", "ch3",
+})
+
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         start = time.perf_counter()
+        if args.command in RUNTIME_COMMANDS:
+            apply_runtime(load_params(args.params).runtime)
         if args.command in RESUMABLE:  # under dvc repro: resume a killed run, or start afresh (stage_resume.py)
             prepare_from_dvc()
         code = args.fn(args)

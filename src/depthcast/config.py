@@ -9,7 +9,7 @@ the key, before a stage does any work.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -86,7 +86,8 @@ class DataConfig(Section):
 
 
 class TrainConfig(Section):
-    """Settings of the shared training loop (``depthcast.training``); each chapter carries its own copy."""
+    """Settings of the shared training loop (``depthcast.training``); each model carries its own copy.
+    Where and how the process runs (device, loader workers, determinism, threads) is ``runtime``."""
 
     batch_size: PositiveInt  # global batch: split evenly over the torchrun processes
     lr: PositiveFloat
@@ -94,9 +95,29 @@ class TrainConfig(Section):
     max_steps: PositiveInt
     checkpoint_every: PositiveInt
     log_every: PositiveInt
-    num_workers: NonNegativeInt
+
+
+# ``runtime.cpu_capability``: "auto" leaves the choice to torch (the best this CPU has); the others are
+# ATen's own names (ATEN_CPU_CAPABILITY), "default" being its portable kernels without AVX
+CpuCapability = Literal["auto", "default", "avx2", "avx512"]
+CPU_CAPABILITIES: tuple[str, ...] = get_args(CpuCapability)
+
+
+class RuntimeConfig(Section):
+    """How every stage's process runs; one section for all stages, applied by the entry point
+    (``depthcast.runtime.apply``) before the stage's work, and declared by every stage in dvc.yaml.
+
+    The floats of a training depend on ``threads`` (the order of reductions), on
+    ``cpu_capability`` (the vector width of ATen's and oneDNN's CPU kernels) and on
+    ``num_workers`` (0: augmentations draw from the main process's RNG; more: each sample is seeded
+    from (seed, epoch, index)); ``deterministic`` also refuses non-deterministic GPU kernels.
+    """
+
     device: Literal["auto", "cpu", "cuda"]
-    deterministic: bool
+    num_workers: NonNegativeInt          # DataLoader worker processes of the trainings
+    deterministic: bool                  # torch.use_deterministic_algorithms, cuDNN benchmark off
+    threads: PositiveInt                 # torch intra-op CPU threads (and OMP/MKL for child processes)
+    cpu_capability: CpuCapability
 
 
 class DepthEvalConfig(Section):
@@ -268,7 +289,6 @@ class Ch4Config(Section):
     loss: ObjectiveConfig
     train: TrainConfig
     precision: Literal["fp32", "bf16"]   # bf16 autocast for the networks; losses and geometry in fp32
-    threads: PositiveInt                 # torch CPU threads of the chapter's trainings (floats depend on it)
     stereo: bool                         # the baseline also warps the other camera's frame (Monodepth2 MS)
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1
     augment: bool                        # flip + colour jitter (thesis p = 0.5 / p = 1)
@@ -542,7 +562,6 @@ class Ch5Config(Section):
     loss: ObjectiveConfig                # the variants' scales / automask override these two
     train: TrainConfig
     precision: Literal["fp32", "bf16"]
-    threads: PositiveInt
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # thesis: x0.1 at epoch 15 of 20
     augment: bool                        # flip p = 0.5 + colour jitter, the same on every frame of a snippet
     automask_warmup: NonNegativeInt
@@ -675,7 +694,6 @@ class Ch6Config(Section):
     loss: ObjectiveConfig
     train: TrainConfig
     precision: Literal["fp32", "bf16"]
-    threads: PositiveInt
     lr_decay_at: Annotated[float, Field(gt=0, le=1)]   # share of max_steps after which lr drops x0.1 (1 = never)
     augment: bool                        # flip p = 0.5 + colour jitter p = 1, the same on every frame
     automask_warmup_share: Annotated[float, Field(ge=0, lt=1)]   # share of a model's steps without the auto-mask
@@ -917,9 +935,9 @@ class BenchConfig(Section):
 class Params(Section):
     preset: Literal["smoke", "cpu", "paper"]
     seed: Seed
+    runtime: RuntimeConfig
     data: DataConfig
     synth: SynthConfig
-    train: TrainConfig
     eval: DepthEvalConfig
     background: BackgroundConfig
     ch3_adapter: Ch3AdapterConfig
@@ -946,6 +964,17 @@ class Params(Section):
 
 def _data(root: str, height: int, width: int) -> dict:
     return dict(height=height, width=width, **{f"{d}_root": f"{root}/{d}" for d in DATASETS})
+
+
+def _runtime(name: str) -> dict:
+    """``runtime``. cpu: two threads and the AVX2 kernels, those of the machine the committed results
+    come from (a CPU without AVX2 is refused: set ``auto`` there, and expect other last digits); smoke
+    (tests, CI): the same but ``auto``, so that it runs on any CPU; paper: GPUs, eight loader workers,
+    torch's default (not deterministic) kernels."""
+    if name == "paper":
+        return dict(device="auto", num_workers=8, deterministic=False, threads=8, cpu_capability="auto")
+    return dict(device="cpu", num_workers=0, deterministic=True, threads=2,
+                cpu_capability="avx2" if name == "cpu" else "auto")
 
 
 def _synth(scale: str) -> dict:
@@ -1001,18 +1030,15 @@ def _depth_net(encoder: str = "resnet18", decoder=(16, 32, 64, 128, 256), weight
 def _pretrain(name: str) -> dict:
     steps = {"smoke": 3, "cpu": 600, "paper": 20_000}[name]
     train = dict(batch_size=4 if name == "smoke" else 64, lr=1e-3, weight_decay=5e-4, max_steps=steps,
-                 checkpoint_every=max(steps // 3, 1), log_every=1 if name == "smoke" else 25,
-                 num_workers=0 if name != "paper" else 8, device="cpu" if name != "paper" else "auto",
-                 deterministic=name != "paper")
+                 checkpoint_every=max(steps // 3, 1), log_every=1 if name == "smoke" else 25)
     return dict(encoder="resnet18", size=32, train=train)
 
 
 def _ch4(name: str) -> dict:
     if name == "smoke":
-        train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1,
-                     num_workers=0, device="cpu", deterministic=True)
+        train = dict(batch_size=2, lr=5e-4, weight_decay=0.0, max_steps=3, checkpoint_every=3, log_every=1)
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
-                    threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
+                    stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
                     instance=_ch4_instance(name), **_ch4_variants())
     if name == "cpu":
         # the depth-kit study (benchmarks/ch4_convergence.py, results/bench/ch4_convergence.json,
@@ -1022,18 +1048,17 @@ def _ch4(name: str) -> dict:
         # CPUs without AVX-512 BF16: benchmarks/ch4_train_step.py). From scratch: the crops
         # encoder was 0.02 better at 600 steps, but its weights come from another stage whose
         # floats differ between CPU models, which would tie chapter 4 to chapter 3's data.
-        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=1000, checkpoint_every=100, log_every=25,
-                     num_workers=0, device="cpu", deterministic=True)
+        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=1000, checkpoint_every=100, log_every=25)
         # automask_warmup: with the mask from step 0 the pose network never finds the forward motion
         # (depthkit/common.Objective); 100 unmasked steps are twice what it needed in a probe
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
-                    threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
+                    stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
                     instance=_ch4_instance(name), **_ch4_variants())
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
-                 log_every=100, num_workers=8, device="auto", deterministic=False)
-    return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", threads=8, stereo=False,
+                 log_every=100)
+    return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", stereo=False,
                 lr_decay_at=15 / 40, augment=True, automask_warmup=0, instance=_ch4_instance(name),
                 **_ch4_variants())
 
@@ -1076,10 +1101,9 @@ def _ch4_instance(name: str) -> dict:
                     instance=dict(d_model=512, heads=8, ffn=2048, encoder_layers=3, decoder_layers=3))
         resnet_fpn, larger_fpn = dict(backbone="resnet18"), dict(backbone="efficientnet_b6")
         train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 9_952, checkpoint_every=5000,
-                     log_every=100, num_workers=8, device="auto", deterministic=False)
+                     log_every=100)
         segmenter = dict(height=192, width=640, train=dict(batch_size=4, lr=1e-3, weight_decay=0.0,
-                         max_steps=20_000, checkpoint_every=2000, log_every=100, num_workers=8, device="auto",
-                         deterministic=False))
+                         max_steps=20_000, checkpoint_every=2000, log_every=100))
         return dict(masks="segmenter", max_instances=16, min_instance_pixels=64, ema_decay=0.995, automask_warmup=0,
                     instance_warmup=0,
                     lr_decay_at=15 / 40, train=train, ours=ours, resnet_fpn=resnet_fpn, larger_fpn=larger_fpn,
@@ -1092,10 +1116,8 @@ def _ch4_instance(name: str) -> dict:
     ours = dict(fpn=dict(backbone="resnet18", weights=depth_w, channels=64, repeats=1), ego_width=64,
                 instance=dict(d_model=128, heads=4, ffn=256, encoder_layers=2, decoder_layers=2), **floor)
     if name == "smoke":
-        train = dict(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1,
-                     num_workers=0, device="cpu", deterministic=True)
-        seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1,
-                         num_workers=0, device="cpu", deterministic=True)
+        train = dict(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1)
+        seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1)
         segmenter = dict(height=64, width=192, train=seg_train, max_train_images=8, max_eval_images=4)
         warmup, instance_warmup, ema = 1, 1, 0.5
     else:
@@ -1105,10 +1127,8 @@ def _ch4_instance(name: str) -> dict:
         # validation AbsRel 0.39 at 100 steps). The ego-pose heads of ours / A1-A7 are new: 50
         # steps without the auto-mask let them find the forward motion; the instance poses enter at
         # step 75 (experiments/ch4_instance); EMA 0.95 averages the last ~20 steps
-        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=150, checkpoint_every=50, log_every=10,
-                     num_workers=0, device="cpu", deterministic=True)
-        seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=320, checkpoint_every=80, log_every=20,
-                         num_workers=0, device="cpu", deterministic=True)
+        train = dict(batch_size=4, lr=2e-4, weight_decay=0.0, max_steps=150, checkpoint_every=50, log_every=10)
+        seg_train = dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=320, checkpoint_every=80, log_every=20)
         segmenter = dict(height=96, width=320, train=seg_train)
         warmup, instance_warmup, ema = 50, 75, 0.95
     return dict(masks="gt", max_instances=8, min_instance_pixels=16, ema_decay=ema, automask_warmup=warmup,
@@ -1132,9 +1152,9 @@ def _ch5(name: str) -> dict:
     """Chapter 5. paper: the thesis (ResNet-34 encoders from ImageNet, d_model 2048, 16 heads, N = 3,
     20 epochs of batch 8, lr 1e-4 decayed x0.1 at epoch 15). cpu / smoke: ResNet-18 encoders
     started from the chapter-4 baseline's trained encoders (as the instance study), a small TAM."""
-    def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
+    def train(batch, lr, steps, every, log):
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
-                    log_every=log, num_workers=workers, device=device, deterministic=det)
+                    log_every=log)
 
     if name == "paper":
         net = dict(encoder="resnet34", encoder_weights=None, pose_encoder="resnet34", pose_weights=None,
@@ -1142,11 +1162,11 @@ def _ch5(name: str) -> dict:
                    pose_decoder_weights=None, embed_channels=128, d_model=2048, heads=16, layers=3,
                    ffn=2048, pose_width=256, min_depth=0.1, max_depth=100.0)
         steps = 20 * 19_905 // 8
-        return dict(context=4, model=net, loss=_OBJECTIVE, train=train(8, 1e-4, steps, 5000, 100, 8, "auto", False),
-                    precision="fp32", threads=8, lr_decay_at=15 / 20, augment=True, automask_warmup=0,
+        return dict(context=4, model=net, loss=_OBJECTIVE, train=train(8, 1e-4, steps, 5000, 100),
+                    precision="fp32", lr_decay_at=15 / 20, augment=True, automask_warmup=0,
                     variants=_ch5_variants(),
                     pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=5, warm_start=False,
-                              train=train(8, 1e-4, 20 * 20_400 // 8, 5000, 100, 8, "auto", False)))
+                              train=train(8, 1e-4, 20 * 20_400 // 8, 5000, 100)))
     smoke = name == "smoke"
     # cpu / smoke: from scratch, the thesis's transposed-convolution decoder left every forecaster at
     # the median-scaled constant after 100 steps (AbsRel 0.47-0.50 at 0.5 s); so the decoders start
@@ -1166,7 +1186,7 @@ def _ch5(name: str) -> dict:
     else:
         depth_train, pose_train, warmup = train(4, 5e-5, 30, 30, 5), train(4, 5e-5, 30, 30, 5), 10
     # smoke: the odometry sequences have 16 frames, too few for 5 poses 5 frames apart after a context of 4
-    return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
+    return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32",
                 lr_decay_at=0.75, augment=True, automask_warmup=warmup, variants=_ch5_variants(),
                 pose=dict(train_sequences=list(range(9)), test_sequences=[9, 10], horizon=2 if smoke else 5,
                           warm_start=True, train=pose_train))
@@ -1206,9 +1226,9 @@ def _ch6(name: str) -> dict:
     single-frame model trained first (``warm_start``: in 60 steps from scratch the four-frame
     models stay at the constant map, the single-frame one does not; the stereo variant then first
     gets its metric scale, ``stereo_scale``)."""
-    def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
+    def train(batch, lr, steps, every, log):
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
-                    log_every=log, num_workers=workers, device=device, deterministic=det)
+                    log_every=log)
 
     common = dict(min_depth=0.1, max_depth=100.0, eval_min_depth=0.5, kl_weight=1e-3)
     if name == "paper":
@@ -1216,9 +1236,8 @@ def _ch6(name: str) -> dict:
                    depths=[2, 2, 6, 2], heads=[3, 6, 12, 24], window=7, st_embed=96, st_depth=2,
                    st_heads=[3, 6, 12, 24], st_window=8, decoder_channels=[16, 32, 64, 128, 256],
                    pose_encoder="resnet18", pose_weights=None, pose_width=256)
-        return dict(context=4, model=net, loss=_OBJECTIVE, train=train(4, 1e-4, 6 * 39_810 // 4, 5000, 100, 8,
-                                                                      "auto", False),
-                    precision="fp32", threads=8, lr_decay_at=1.0, augment=True, automask_warmup_share=0.0, vae_samples=8,
+        return dict(context=4, model=net, loss=_OBJECTIVE, train=train(4, 1e-4, 6 * 39_810 // 4, 5000, 100),
+                    precision="fp32", lr_decay_at=1.0, augment=True, automask_warmup_share=0.0, vae_samples=8,
                     variants=_ch6_variants(), single_frame=_ch6_single_frame(), warm_start=False,
                     stereo_scale=_STEREO_SCALE, generalisation=_ch6_generalisation())
     smoke = name == "smoke"
@@ -1233,7 +1252,7 @@ def _ch6(name: str) -> dict:
     # the first third without the auto-mask. The single-frame model, which every variant starts
     # from, keeps its 60 (~0.75 s a step)
     depth_train, warmup = (train(2, 2e-4, 2, 2, 1), 0.5) if smoke else (train(4, 2e-4, 35, 35, 5), 1 / 3)
-    return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32", threads=2,
+    return dict(context=4, model=net, loss=_OBJECTIVE, train=depth_train, precision="fp32",
                 lr_decay_at=0.75, augment=True, automask_warmup_share=warmup, vae_samples=2 if smoke else 4,
                 variants=_ch6_variants(), single_frame=_ch6_single_frame(None if smoke else 60), warm_start=True,
                 stereo_scale=_STEREO_SCALE | (dict(candidates=5, snippets=2) if smoke else {}),
@@ -1249,9 +1268,9 @@ def _ch3_adapter(name: str) -> dict:
     """Chapter 3 day→night adapter. cpu: narrow networks on 64² crops of the 96×128 RobotCar stand-in,
     sized to train every stage in about 6 minutes on 2 cores; equal steps and batch for the
     two-phase adapter and the end-to-end run, so the two see the same number of samples."""
-    def train(batch, lr, steps, every, log, workers=0, device="cpu", det=True):
+    def train(batch, lr, steps, every, log):
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=every,
-                    log_every=log, num_workers=workers, device=device, deterministic=det)
+                    log_every=log)
 
     # the adapter's x2 upsampling: resize then convolve. The thesis's transposed convolutions
     # (transposed_k2, _k4) paint a checkerboard into what M sees (share of 2x2 detail 6.5-7x the
@@ -1280,13 +1299,13 @@ def _ch3_adapter(name: str) -> dict:
     # paper: DeepLabV3+ as published (ResNet-101, 256 channels, rates 6/12/18), CycleGAN as published
     # (ngf = ndf = 64, 9 blocks, 256² crops, batch 1, lr 2e-4 for 100 + 100 epochs of linear decay)
     seg = dict(encoder="resnet101", encoder_width=0, aspp_rates=[6, 12, 18], decoder_channels=256,
-               train=train(8, 1e-4, 50_000, 5000, 100, 8, "auto", False))
+               train=train(8, 1e-4, 50_000, 5000, 100))
     gan = dict(ngf=64, ndf=64, n_blocks=9, d_layers=3, gan_loss="lsgan", lambda_cycle=10.0, lambda_identity=0.5,
-               pool_size=50, beta1=0.5, decay_from=0.5, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
+               pool_size=50, beta1=0.5, decay_from=0.5, train=train(1, 2e-4, 200_000, 5000, 100))
     ada = dict(width=32, levels=4, n_blocks=3, upsample=UPSAMPLE, target="probabilities",
-               train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False))
+               train=train(1, 2e-4, 200_000, 5000, 100))
     return dict(seed=0, height=384, width=512, crop=256, test_generator_seed=1, segmenter=seg, cyclegan=gan, adapter=ada,
-                end_to_end=dict(lambda_adapter=1.0, train=train(1, 2e-4, 200_000, 5000, 100, 8, "auto", False)))
+                end_to_end=dict(lambda_adapter=1.0, train=train(1, 2e-4, 200_000, 5000, 100)))
 
 
 def _ch3(name: str) -> dict:
@@ -1294,9 +1313,9 @@ def _ch3(name: str) -> dict:
     CIFAR 32x32), a few hundred steps, sized for about 12 minutes of `dvc repro` on 2 cores.
     paper: the thesis's settings (256² pix2pix, 200 epochs with decay from 100, U-Net256,
     ResNet-9, 6 seeds; BigGAN's CIFAR settings)."""
-    def train(batch, lr, steps, log, workers=0, device="cpu", det=True):
+    def train(batch, lr, steps, log):
         return dict(batch_size=batch, lr=lr, weight_decay=0.0, max_steps=steps, checkpoint_every=steps,
-                    log_every=log, num_workers=workers, device=device, deterministic=det)
+                    log_every=log)
 
     gan = dict(beta1=0.5, decay_from=0.5, jitter=286 / 256, d_norm="instance", dropout=0.5)
     # cpu: the BigGAN-style GAN at 16² with lr 4e-4 (2e-4 in BigGAN) to learn anything in 600 steps
@@ -1326,19 +1345,19 @@ def _ch3(name: str) -> dict:
     gan = dict(gan, d_norm="batch")
     depth = dict(height=256, width=256, max_depth=10.0, min_depth=1e-3, seeds=6, ngf=64, ndf=64, n_blocks=9,
                  d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000, ndb_bins=100, ndb_patch=64,
-                 train=train(1, 2e-4, 200 * 795, 100, 8, "auto", False))
+                 train=train(1, 2e-4, 200 * 795, 100))
     seg = dict(encoder="resnet101", encoder_width=0, aspp_rates=[6, 12, 18], decoder_channels=256, output_stride=16,
-               train=train(8, 1e-4, 50_000, 100, 8, "auto", False))
+               train=train(8, 1e-4, 50_000, 100))
     l2i = dict(ngf=64, ndf=64, num_downs=8, d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000,
                strategies=["strategy2", "strategy3"], lengths=[0.1, 0.5, 1.0], optimal_steps=2975,
-               optimal_lr=2e-4, train=train(1, 2e-4, 200 * 2975, 100, 8, "auto", False))
+               optimal_lr=2e-4, train=train(1, 2e-4, 200 * 2975, 100))
     hr = dict(architectures=["pix2pixhd", "spade", "cc_fpse"], ngf=64, ndf=64, n_blocks=9, n_up=5, num_d=2, d_layers=3,
-              feature_matching=10.0, train=train(16, 2e-4, 200 * 2975 // 16, 100, 8, "auto", False))
+              feature_matching=10.0, train=train(16, 2e-4, 200 * 2975 // 16, 100))
     i2l = dict(ngf=64, ndf=64, num_downs=8, d_layers=3, l1=100.0, gan_loss="bce", eval_every=5000,
-               train=train(1, 2e-4, 200 * 2975, 100, 8, "auto", False))
-    cls = dict(width=64, train=train(128, 1e-3, 30_000, 100, 8, "auto", False))
+               train=train(1, 2e-4, 200 * 2975, 100))
+    cls = dict(width=64, train=train(128, 1e-3, 30_000, 100))
     single = dict(size=32, z_dim=128, g_ch=64, d_ch=64, embed_dim=128, n_blocks=3, d_steps=4, n_per_class=10_000,
-                  train=train(50, 2e-4, 100_000, 100, 8, "auto", False))
+                  train=train(50, 2e-4, 100_000, 100))
     return dict(seed=0, city_height=256, city_width=512, gan=gan, depth=depth, segmenter=seg, label2image=l2i,
                 high_resolution=hr, image2label=i2l, classifier=cls, single_label=single)
 
@@ -1353,27 +1372,21 @@ def preset(name: str) -> Params:
                   ch4=_ch4(name), ch5=_ch5(name), ch6=_ch6(name))
     if name == "smoke":
         cfg = dict(
-            common,
+            common, runtime=_runtime(name),
             data=_data("data/synth", 64, 192), synth=_synth("smoke"),
-            train=dict(batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=4, checkpoint_every=2,
-                       log_every=1, num_workers=0, device="cpu", deterministic=True),
             background=dict(_BACKGROUND, example_height=96, example_width=320),
             bench=dict(repeats=2, n_images=2),
         )
     elif name == "cpu":
         cfg = dict(
-            common,
+            common, runtime=_runtime(name),
             data=_data("data/synth", 64, 192), synth=_synth("cpu"),
-            train=dict(batch_size=8, lr=1e-4, weight_decay=0.0, max_steps=2000, checkpoint_every=200,
-                       log_every=10, num_workers=0, device="cpu", deterministic=True),
             bench=dict(repeats=5, n_images=8),
         )
     else:  # paper: the thesis's resolution and hyper-parameters (chapter 6 setup), real data on GPUs
         cfg = dict(
-            common,
+            common, runtime=_runtime(name),
             data=_data("data/raw", 192, 640), synth=_synth("cpu"),
-            train=dict(batch_size=4, lr=1e-4, weight_decay=0.0, max_steps=200_000, checkpoint_every=5000,
-                       log_every=100, num_workers=8, device="auto", deterministic=False),
             bench=dict(repeats=10, n_images=32),
         )
     cfg["ch3_adapter"] = _ch3_adapter(name)

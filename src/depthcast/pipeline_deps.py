@@ -162,6 +162,21 @@ def _ch3_step_module(tree: Tree, step: str) -> str:
     raise ValueError(f"{init}: no STEPS table")
 
 
+@cache
+def runtime_commands(tree: Tree) -> frozenset[str]:
+    """``cli.RUNTIME_COMMANDS`` read statically: the commands whose process ``cli.main`` hands to
+    ``depthcast.runtime.apply`` before the stage's work (so that module is part of their code)."""
+    path = tree.src / PKG / "cli.py"
+    for node in ast.parse(path.read_text()).body:
+        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "RUNTIME_COMMANDS"
+                                                 for t in node.targets)):
+            call = node.value
+            if isinstance(call, ast.Call) and call.args:   # frozenset({...})
+                call = call.args[0]
+            return frozenset(ast.literal_eval(call))
+    raise ValueError(f"{path}: no RUNTIME_COMMANDS table")
+
+
 def entry_points(tree: Tree, cmd: str) -> tuple[set[str], set[Path]]:
     """The ``depthcast`` modules a stage command runs, and the other files it runs as code."""
     argv = shlex.split(cmd)
@@ -169,6 +184,8 @@ def entry_points(tree: Tree, cmd: str) -> tuple[set[str], set[Path]]:
         raise ValueError(f"not a `python -m {PKG} COMMAND` stage: {cmd}")
     command, args = argv[3], [a for a in argv[4:] if not a.startswith("-")]
     modules = _handler_imports(tree, "_" + command.replace("-", "_"))
+    if command in runtime_commands(tree):
+        modules.add(f"{PKG}.runtime")
     files: set[Path] = set()
     if command == "train":                 # importlib on the chapter argument
         modules.add(f"{PKG}.experiments.{args[0]}")

@@ -287,7 +287,7 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
     split of ``params``; write the three result files (module doc) and return the metrics dict.
 
     ``model.predict(frames)`` gets (B, len(input_offsets), 3, data.height, data.width) on the
-    device of ``train.device``; a ``predict`` that also takes an ``entries`` keyword receives the
+    device of ``runtime.device``; a ``predict`` that also takes an ``entries`` keyword receives the
     batch's split entries (for references that read the dataset, e.g. a past LiDAR scan).
     """
     from depthcast.training.distributed import choose_device
@@ -304,7 +304,7 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
     drives = Drives(root)
     masks = all(_has_masks(drives(e.folder), e) for e in entries)
     target = int(model.target_offset)
-    device = choose_device(params.train.device)
+    device = choose_device(params.runtime.device)
     pass_entries = _accepts_entries(model.predict)
     height, width = params.data.height, params.data.width
 

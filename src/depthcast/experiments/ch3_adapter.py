@@ -316,7 +316,8 @@ def train_segmenter(p: Params) -> dict:
         acc = (logits.argmax(1) == labels)[valid].float().mean()
         return loss, {"pixel_acc": acc.detach()}
 
-    return fit(model, loss_fn, LabelledDay(day), cfg.segmenter.train, run_dir("segmenter"), seed=cfg.seed)
+    return fit(model, loss_fn, LabelledDay(day), cfg.segmenter.train, run_dir("segmenter"), seed=cfg.seed,
+               runtime=p.runtime)
 
 
 def _gan_optimizers(cg: CycleGAN, cfg: Ch3AdapterConfig, lr: float, adapter: Adapter | None = None) -> dict:
@@ -368,13 +369,13 @@ def train_cyclegan(p: Params, seed: int | None = None, out: Path | None = None) 
     train = cfg.cyclegan.train
     data = _unpaired(p)
     seed_everything(seed)
-    cg = build_cyclegan(cfg).to(choose_device(train.device))
+    cg = build_cyclegan(cfg).to(choose_device(p.runtime.device))
     opts = _gan_optimizers(cg, cfg, train.lr)
 
     def step_fn(m, batch, update):
         return cyclegan_step(m, *batch, update)
 
-    return fit_alternating(cg, opts, step_fn, data, train, out or run_dir("cyclegan"), seed=seed,
+    return fit_alternating(cg, opts, step_fn, data, train, out or run_dir("cyclegan"), seed=seed, runtime=p.runtime,
                            schedulers=_schedulers(opts, train.max_steps, cfg.cyclegan.decay_from))
 
 
@@ -392,7 +393,7 @@ def train_two_phase(p: Params, out: Path | None = None) -> dict:
     """
     cfg = p.ch3_adapter
     train = cfg.adapter.train
-    device = choose_device(train.device)
+    device = choose_device(p.runtime.device)
     day = to_tensor(load_role(p.data.root("robotcar"), "day", "train", _size(cfg)).images)
     fake_night = translate(trained_generator(cfg, "cyclegan").to(device), day, device)
     M = frozen_segmenter(cfg).to(device)
@@ -410,7 +411,7 @@ def train_two_phase(p: Params, out: Path | None = None) -> dict:
         return torch.optim.lr_scheduler.LambdaLR(opt, linear_decay(train.max_steps, cfg.cyclegan.decay_from))
 
     return fit(adapter, loss_fn, Aligned(day, fake_night, crop=cfg.crop), train, out or run_dir("two_phase"),
-               seed=cfg.seed, scheduler_factory=sched)
+               seed=cfg.seed, runtime=p.runtime, scheduler_factory=sched)
 
 
 def train_end_to_end(p: Params, out: Path | None = None) -> dict:
@@ -423,7 +424,7 @@ def train_end_to_end(p: Params, out: Path | None = None) -> dict:
     """
     cfg = p.ch3_adapter
     train = cfg.end_to_end.train
-    device = choose_device(train.device)
+    device = choose_device(p.runtime.device)
     data = _unpaired(p)
     M = frozen_segmenter(cfg).to(device)
     seed_everything(cfg.seed)
@@ -446,6 +447,7 @@ def train_end_to_end(p: Params, out: Path | None = None) -> dict:
         return cyclegan_step(m["cyclegan"], day, night, update, adapter_term)
 
     return fit_alternating(modules, opts, step_fn, data, train, out or run_dir("end_to_end"), seed=cfg.seed,
+                           runtime=p.runtime,
                            schedulers=_schedulers(opts, train.max_steps, cfg.cyclegan.decay_from))
 
 
@@ -524,7 +526,7 @@ def adapted_detail(adapted: dict[str, torch.Tensor], night01: torch.Tensor) -> d
 def evaluate(p: Params) -> dict:
     """Stage ``evaluate``: metrics JSON, per-image CSVs (claims ledger), figure samples."""
     cfg = p.ch3_adapter
-    device = choose_device(cfg.segmenter.train.device)
+    device = choose_device(p.runtime.device)
     day, night = load_test_pairs(p.data.root("robotcar"), _size(cfg))
     if day.condition != "day" or night.condition != "night":
         raise UserError(f"test pair {day.name}/{night.name}: conditions are {day.condition!r}/{night.condition!r}, "

@@ -63,7 +63,6 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
     if cfg is None and name not in MODELS:
         raise ValueError(f"unknown chapter-4 model {name!r}; choose one of {', '.join(MODELS)}")
     cfg = cfg or params.ch4
-    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)  # the initial weights
     model = build_model(cfg)
     dataset = training_set(params, cfg)
@@ -77,8 +76,8 @@ def train(params: Params, name: str = "monodepth2", cfg: Ch4Config | None = None
     run_dir = Path(run_dir or RUNS / name)
     loss = family_loss(model, Objective(CH4, ObjectiveOptions.from_config(cfg.loss), cfg.precision,
                                         cfg.automask_warmup))
-    metrics = fit(model, loss, dataset, cfg.train, run_dir, seed=params.seed, scheduler_factory=scheduler,
-                  validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step)
+    metrics = fit(model, loss, dataset, cfg.train, run_dir, seed=params.seed, runtime=params.runtime,
+                  scheduler_factory=scheduler, validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step)
     if int(os.environ.get("RANK", "0")) == 0:  # only rank 0 writes (as in fit)
         export_encoders(model, run_dir)
     return metrics

@@ -166,7 +166,6 @@ def train(params: Params, name: str, run_dir: Path | None = None, validate_every
     if name == OURS_VARIANT or name not in cfg.variants:   # A7 is evaluated from ours's run, not trained apart
         raise ConfigurationError(f"unknown chapter-4 instance-study model {name!r}; choose one of "
                                  f"{', '.join(cfg.variants)} (params ch4.variants)")
-    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)
     model = build_model(cfg, name)
     loss = make_loss(model, cfg)
@@ -186,8 +185,8 @@ def train(params: Params, name: str, run_dir: Path | None = None, validate_every
     atomic_write_json(run_dir / MODEL_INFO, {"name": name, "variant": OURS_VARIANT if name == "ours" else name})
     every = validate_every if validate_every is not None else max(train_cfg.checkpoint_every, 1)
     # validation follows depth_outputs (ManyDepth: its single-frame teacher; the multi-frame net needs past frames)
-    metrics = fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, scheduler_factory=scheduler,
-                  validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step,
+    metrics = fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, runtime=params.runtime,
+                  scheduler_factory=scheduler, validate=TrainValidation(params), validate_every=every, on_step_start=loss.at_step,
                   ema_decay=cfg.instance.ema_decay)
     return metrics
 

@@ -19,7 +19,7 @@ import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -34,6 +34,9 @@ from depthcast.models.instance_depth import mask_boxes
 from depthcast.models.instance_segmenter import (CLASSES, DEFAULT_CLASS_MAP, SegmenterOptions, build_segmenter,
                                                  detection_loss, evaluate_masks, predict)
 
+if TYPE_CHECKING:
+    from depthcast.config import RuntimeConfig
+
 RUNS = Path("runs/ch4_segmenter")
 QUALITY_NAME = "mask_quality.json"
 
@@ -47,8 +50,7 @@ class SegmenterStageConfig:
     width: int = 320
     model: SegmenterOptions = field(default_factory=SegmenterOptions)
     train: Mapping[str, Any] = field(default_factory=lambda: dict(
-        batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=300, checkpoint_every=100, log_every=10,
-        num_workers=0, device="cpu", deterministic=True))
+        batch_size=2, lr=1e-3, weight_decay=0.0, max_steps=300, checkpoint_every=100, log_every=10))
     class_map: Mapping[str, str] = field(default_factory=lambda: dict(DEFAULT_CLASS_MAP))
     min_area: int = 16                  # pixels at the network size
     flip: bool = True                   # horizontal flips, p = 0.5
@@ -197,10 +199,11 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
-def train(section: Any, out_dir: str | Path = RUNS) -> dict[str, Any]:
+def train(section: Any, runtime: RuntimeConfig, out_dir: str | Path = RUNS) -> dict[str, Any]:
     """Train the segmenter into ``out_dir`` and score it on the test split; returns the mask quality.
 
-    ``section``: a mapping / pydantic section with :class:`SegmenterStageConfig`'s keys.
+    ``section``: a mapping / pydantic section with :class:`SegmenterStageConfig`'s keys;
+    ``runtime``: ``params.runtime``.
     """
     from depthcast.config import TrainConfig
     from depthcast.training import WEIGHTS_NAME, fit
@@ -212,7 +215,7 @@ def train(section: Any, out_dir: str | Path = RUNS) -> dict[str, Any]:
     model = build_segmenter(cfg.model, (cfg.height, cfg.width))
     dataset = InstanceFrames(cfg.kitti_root, TRAIN_SPLIT, cfg.height, cfg.width, cfg.class_map, cfg.min_area,
                              flip=cfg.flip, max_images=cfg.max_train_images, seed=cfg.seed)
-    metrics = fit(model, loss_fn, dataset, train_cfg, out_dir, seed=cfg.seed, collate_fn=collate)
+    metrics = fit(model, loss_fn, dataset, train_cfg, out_dir, seed=cfg.seed, runtime=runtime, collate_fn=collate)
     model.eval()
     test = InstanceFrames(cfg.kitti_root, TEST_SPLIT, cfg.height, cfg.width, cfg.class_map, cfg.min_area,
                           max_images=cfg.max_eval_images)

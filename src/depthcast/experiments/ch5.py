@@ -92,8 +92,8 @@ def _train(params: Params, model: nn.Module, objective_: Objective, dataset: Sni
     if int(os.environ.get("RANK", "0")) == 0:
         atomic_write_json(run_dir / MODEL_INFO, info)
     loss = family_loss(model, objective_)
-    return fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, scheduler_factory=scheduler,
-               on_step_start=loss.at_step)
+    return fit(model, loss, dataset, train_cfg, run_dir, seed=params.seed, runtime=params.runtime,
+               scheduler_factory=scheduler, on_step_start=loss.at_step)
 
 
 # ------------------------------------------------------------------------------ depth forecasting
@@ -113,7 +113,6 @@ def train(params: Params, name: str, run_dir: Path | None = None) -> dict[str, A
     """Train variant ``name`` of ``ch5.variants`` into ``runs/ch5/<name>``; returns fit's metrics."""
     cfg = params.ch5
     variant = variant_config(cfg, name)
-    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)   # the initial weights
     model = build_model(params, variant)
     spec = ch5(variant.horizon, context=cfg.context)
@@ -183,7 +182,6 @@ def build_pose_model(params: Params, name: str, weights: bool = True) -> nn.Modu
 def train_pose(params: Params, name: str, run_dir: Path | None = None) -> dict[str, Any]:
     """Train tab:pose model ``name`` on the odometry training sequences into ``runs/ch5/pose_<name>``."""
     cfg = params.ch5
-    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)
     model = build_pose_model(params, name)
     n = cfg.pose.horizon

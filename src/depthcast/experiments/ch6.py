@@ -107,7 +107,6 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
     Returns fit's metrics."""
     cfg = params.ch6
     variant = variant_config(cfg, name)
-    torch.set_num_threads(cfg.threads)
     torch.manual_seed(params.seed)   # the initial weights
     model = build_model(params, variant)
     started = warm_start(model, Path(single_frame) / WEIGHTS_NAME) if cfg.warm_start and name != SINGLE_FRAME else None
@@ -129,6 +128,6 @@ def train(params: Params, name: str, run_dir: Path | None = None, single_frame: 
                                                  "warm_start": started,
                                                  **({"stereo_scale": stereo_scale} if stereo_scale else {})})
     decay_at = max(1, round(cfg.lr_decay_at * schedule.max_steps))
-    return fit(model, loss, dataset, schedule, run_dir, seed=params.seed,
+    return fit(model, loss, dataset, schedule, run_dir, seed=params.seed, runtime=params.runtime,
                scheduler_factory=lambda opt: torch.optim.lr_scheduler.MultiStepLR(opt, [decay_at], gamma=0.1),
                on_step_start=loss.at_step)

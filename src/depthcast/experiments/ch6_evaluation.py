@@ -123,7 +123,6 @@ def evaluate_variant(params: Params, name: str, run_dir: Path | None = None, res
                      ) -> dict[int, dict]:
     """Score every ``scored`` target of variant ``name``; E2 also measures its samples' spread, E3
     its scale (the median-scaled evaluation's per-image factors)."""
-    torch.set_num_threads(params.ch6.threads)
     model, variant = load_model(params, name, run_dir)
     seed_noise(model, params.seed)
     cache = StateCache(model, evaluation_min_depth(model, variant, params))

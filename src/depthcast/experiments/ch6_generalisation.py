@@ -89,12 +89,11 @@ def run(params: Params, results: Path = Path("results"), progress: bool = True) 
     """Score every model on every set; returns ``{model: {set: metrics of all points}}``."""
     from depthcast.training.distributed import choose_device
 
-    torch.set_num_threads(params.ch6.threads)
     compared = models(params)
     history = max(-min(m.input_offsets) for m in compared.values())
     sets = shifted_sets(params, history)
     protocol = EvalProtocol.from_config(params.eval)
-    device = choose_device(params.train.device)
+    device = choose_device(params.runtime.device)
     h, w = params.data.height, params.data.width
     summary: dict[str, dict] = {}
     with tqdm(total=len(compared) * sum(len(s) for s in sets), desc="ch6 generalisation", unit="img",

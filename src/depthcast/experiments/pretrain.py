@@ -80,7 +80,7 @@ def train(params: Params, name: str | None = None) -> dict:
         return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=cfg.train.max_steps)
 
     return fit(model, _loss_fn, Crops(x_train, y_train, cfg.size, augment=True), cfg.train,
-               RUNS / cfg.encoder, seed=params.seed, scheduler_factory=cosine, validate=validate,
+               RUNS / cfg.encoder, seed=params.seed, runtime=params.runtime, scheduler_factory=cosine, validate=validate,
                validate_every=cfg.train.max_steps)
 
 

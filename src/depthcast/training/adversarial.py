@@ -32,13 +32,14 @@ import torch.distributed as dist
 from torch import nn
 from torch.utils.data import Dataset
 
-from depthcast.config import TrainConfig
+from depthcast.config import RuntimeConfig, TrainConfig
+from depthcast.runtime import set_deterministic
 
 from . import checkpoint as ck
 from . import distributed as dd
 from .curves import Curves
-from .loop import (NonFiniteLossError, _derived_seed, _make_loader, _mean_logs, _resume, save_state, set_deterministic,
-                   start_run_dir, to_device, write_final)
+from .loop import (NonFiniteLossError, _derived_seed, _make_loader, _mean_logs, _resume, save_state, start_run_dir,
+                   to_device, write_final)
 
 Update = Callable[[str, torch.Tensor], float]
 StepFn = Callable[[nn.Module, Any, Update], Mapping[str, float | torch.Tensor]]
@@ -119,6 +120,7 @@ def fit_alternating(
     run_dir: str | Path,
     *,
     seed: int,
+    runtime: RuntimeConfig,
     schedulers: Mapping[str, Any] | None = None,
     collate_fn: Callable[[list], Any] | None = None,
     on_step_end: Callable[[int, float], None] | None = None,
@@ -131,11 +133,11 @@ def fit_alternating(
     sum of the step's update losses; each also appears as ``train/<name>_loss``. Returns the final
     metrics (as written to ``train_metrics.json``) plus ``resumed_from_step``.
     """
-    info = dd.setup(cfg.device)
+    info = dd.setup(runtime.device)
     prev_det = (torch.are_deterministic_algorithms_enabled(),
                 torch.is_deterministic_algorithms_warn_only_enabled())
     try:
-        return _fit(info, modules, dict(optimizers), step_fn, dataset, cfg, Path(run_dir), seed,
+        return _fit(info, modules, dict(optimizers), step_fn, dataset, cfg, runtime, Path(run_dir), seed,
                     dict(schedulers or {}), collate_fn, on_step_end)
     finally:
         torch.use_deterministic_algorithms(prev_det[0], warn_only=prev_det[1])
@@ -143,11 +145,11 @@ def fit_alternating(
 
 
 def _fit(info: dd.DistInfo, modules: nn.Module, optimizers: dict, step_fn: StepFn, dataset, cfg: TrainConfig,
-         run_dir: Path, seed: int, schedulers: dict, collate_fn, on_step_end) -> dict[str, Any]:
+         runtime: RuntimeConfig, run_dir: Path, seed: int, schedulers: dict, collate_fn, on_step_end) -> dict[str, Any]:
     if not optimizers:
         raise ValueError("fit_alternating needs at least one optimiser")
     local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
-    set_deterministic(cfg)
+    set_deterministic(runtime.deterministic)
     modules.to(info.device)
     opt_group = _Group(optimizers)
     sched_group = _Group(schedulers) if schedulers else None
@@ -158,7 +160,7 @@ def _fit(info: dd.DistInfo, modules: nn.Module, optimizers: dict, step_fn: StepF
     step, epoch, batch_in_epoch, last_loss = _resume(info, ckpt_path, modules, opt_group, sched_group, cfg, seed)
     start_step = step
     modules.train()
-    loader, sampler, generator = _make_loader(dataset, info, cfg, seed, local_batch, collate_fn)
+    loader, sampler, generator = _make_loader(dataset, info, cfg, runtime.num_workers, seed, local_batch, collate_fn)
     batches_per_epoch = len(loader)
     update = _Updater(optimizers, info)
     if step:

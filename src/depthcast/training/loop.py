@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import random
 import sys
 import time
@@ -41,9 +40,10 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
-from depthcast.config import ConfigError, TrainConfig
+from depthcast.config import ConfigError, RuntimeConfig, TrainConfig
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, remove_stale_temporaries
+from depthcast.runtime import set_deterministic
 
 from . import checkpoint as ck
 from . import distributed as dd
@@ -142,6 +142,7 @@ def fit(
     run_dir: str | Path,
     *,
     seed: int,
+    runtime: RuntimeConfig,
     optimizer_factory: OptimizerFactory | None = None,
     scheduler_factory: SchedulerFactory | None = None,
     collate_fn: Callable[[list], Any] | None = None,
@@ -161,16 +162,17 @@ def fit(
     eval mode without gradients; its scalars join the curves as ``val/<name>``.
     ``ema_decay`` in (0, 1): keep an exponential moving average of the weights (module doc), written
     as ``model.safetensors`` with the raw weights as ``raw_model.safetensors``; 0 = off.
+    ``runtime`` (``params.runtime``) gives the device, the loader's workers and determinism.
     A dataset with ``set_epoch(epoch)`` is told each epoch before its batches are drawn. Works as
     a lone process or under ``torchrun`` (DDP), where
     ``cfg.batch_size`` is the global batch. Returns the final metrics (as written to
     ``train_metrics.json``) plus ``resumed_from_step`` (0 for a fresh run).
     """
-    info = dd.setup(cfg.device)
+    info = dd.setup(runtime.device)
     prev_det = (torch.are_deterministic_algorithms_enabled(),
                 torch.is_deterministic_algorithms_warn_only_enabled())
     try:
-        return _fit(info, model, loss_fn, dataset, cfg, Path(run_dir), seed, optimizer_factory,
+        return _fit(info, model, loss_fn, dataset, cfg, runtime, Path(run_dir), seed, optimizer_factory,
                     scheduler_factory, collate_fn, on_step_end, validate, validate_every, on_step_start,
                     ema_decay)
     finally:
@@ -178,11 +180,11 @@ def fit(
         dd.teardown(info)
 
 
-def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: Path, seed: int,
-         optimizer_factory, scheduler_factory, collate_fn, on_step_end, validate=None,
+def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, runtime: RuntimeConfig, run_dir: Path,
+         seed: int, optimizer_factory, scheduler_factory, collate_fn, on_step_end, validate=None,
          validate_every: int = 0, on_step_start=None, ema_decay: float = 0.0) -> dict[str, Any]:
     local_batch = dd.local_batch_size(cfg.batch_size, info.world_size)
-    set_deterministic(cfg)
+    set_deterministic(runtime.deterministic)
     ck.seed_everything(seed + info.rank)  # ranks differ (dropout), the sampler's seed does not
 
     if not 0.0 <= ema_decay < 1.0:
@@ -201,7 +203,7 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
     if info.distributed:
         net = DistributedDataParallel(model, device_ids=[info.device.index] if info.device.type == "cuda" else None)
     model.train()
-    loader, sampler, generator = _make_loader(dataset, info, cfg, seed, local_batch, collate_fn)
+    loader, sampler, generator = _make_loader(dataset, info, cfg, runtime.num_workers, seed, local_batch, collate_fn)
     batches_per_epoch = len(loader)
 
     start_run_dir(info, run_dir, step, cfg)
@@ -278,13 +280,6 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, run_dir: 
 
 
 # ---- pieces shared with training/adversarial.py (the multi-optimiser loop) ----------------------
-
-def set_deterministic(cfg: TrainConfig) -> None:
-    if cfg.deterministic:
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # required by deterministic cuBLAS
-        torch.use_deterministic_algorithms(True)
-        torch.backends.cudnn.benchmark = False
-
 
 def start_run_dir(info: dd.DistInfo, run_dir: Path, step: int, cfg: TrainConfig) -> None:
     """Rank 0 prepares ``run_dir``; nothing may look finished while training runs."""
@@ -395,15 +390,15 @@ def _resume(info: dd.DistInfo, ckpt_path: Path, model: nn.Module, optimizer, sch
     return step, state["epoch"], state["batch_in_epoch"], float(state.get("loss", float("nan")))
 
 
-def _make_loader(dataset: Dataset, info: dd.DistInfo, cfg: TrainConfig, seed: int, local_batch: int,
-                 collate_fn) -> tuple[DataLoader, _ResumableSampler, torch.Generator]:
+def _make_loader(dataset: Dataset, info: dd.DistInfo, cfg: TrainConfig, num_workers: int, seed: int,
+                 local_batch: int, collate_fn) -> tuple[DataLoader, _ResumableSampler, torch.Generator]:
     """This rank's loader; the sampler's order depends on (seed, epoch) only."""
     sampler = _ResumableSampler(dataset, num_replicas=info.world_size, rank=info.rank, shuffle=True,
                                 seed=seed, drop_last=True)
-    sampler.keyed = cfg.num_workers > 0
+    sampler.keyed = num_workers > 0
     generator = torch.Generator()
     loader = DataLoader(_SeededSamples(dataset) if sampler.keyed else dataset, batch_size=local_batch,
-                        sampler=sampler, drop_last=True, num_workers=cfg.num_workers, collate_fn=collate_fn,
+                        sampler=sampler, drop_last=True, num_workers=num_workers, collate_fn=collate_fn,
                         worker_init_fn=_seed_worker, generator=generator, pin_memory=info.device.type == "cuda")
     if len(loader) == 0:
         raise ConfigError(f"batch_size: global batch {cfg.batch_size} is larger than the dataset "

@@ -32,7 +32,7 @@ from torch import nn
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
-from depthcast.config import Ch3Config, Params, TrainConfig
+from depthcast.config import Ch3Config, Params, RuntimeConfig, TrainConfig
 from depthcast.data.formats.cityscapes import IGNORE, NUM_TRAIN_CLASSES, CityscapesReader
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
@@ -288,12 +288,12 @@ class Snapshot:
     D: dict
 
 
-def train_cgan(m: PairedCGAN, dataset: Dataset, obj: Objective, train: TrainConfig, cfg: Ch3Config, run_dir: Path,
-               seed: int, evaluate: Callable[[PairedCGAN, int], dict] | None = None, eval_every: int = 0,
+def train_cgan(m: PairedCGAN, dataset: Dataset, obj: Objective, train: TrainConfig, cfg: Ch3Config,
+               runtime: RuntimeConfig, run_dir: Path, seed: int, evaluate: Callable[[PairedCGAN, int], dict] | None = None, eval_every: int = 0,
                snapshot_at: tuple[int, ...] = ()) -> tuple[dict, list[dict], list[Snapshot]]:
     """Train with :func:`fit_alternating`; ``evaluate(m, step)`` every ``eval_every`` steps (and
     at step 0 and the end) gives the history; ``snapshot_at`` steps keep copies of G and D."""
-    device = choose_device(train.device)
+    device = choose_device(runtime.device)
     m.to(device)
     fresh_run_dir(run_dir)
     opts, scheds = adam_pair(m, train, cfg)
@@ -317,7 +317,7 @@ def train_cgan(m: PairedCGAN, dataset: Dataset, obj: Objective, train: TrainConf
 
     run_eval(0)
     result = fit_alternating(m, opts, lambda mm, b, u: cgan_step(mm, b, u, obj), dataset, train, run_dir, seed=seed,
-                             schedulers=scheds, on_step_end=on_step_end)
+                             runtime=runtime, schedulers=scheds, on_step_end=on_step_end)
     if evaluate is not None and (not history or history[-1]["step"] != train.max_steps):
         run_eval(train.max_steps)
     return result, history, snaps

@@ -78,7 +78,7 @@ def run(p: Params) -> dict:
     c = cfg.depth
     data = load_nyu(p)
     (xtr, dtr), (xte, dte) = data["train"], data["test"]
-    device = choose_device(c.train.device)
+    device = choose_device(p.runtime.device)
     ytr = (dtr / c.max_depth).clamp(0, 1)[:, None]
     dataset = PairedDataset(to_gan(xtr), ytr, cfg.gan.jitter)
     # NDB bins from the training depth maps (normalised), fixed for every run
@@ -104,7 +104,7 @@ def run(p: Params) -> dict:
         obj = Objective(lambdas(strategy), c.gan_loss, l1=c.l1)
         for seed in range(cfg.seed, cfg.seed + c.seeds):
             m = build(p, seed)
-            _, history, _ = train_cgan(m, dataset, obj, c.train, cfg, RUNS / "depth" / f"{name}_seed{seed}", seed,
+            _, history, _ = train_cgan(m, dataset, obj, c.train, cfg, p.runtime, RUNS / "depth" / f"{name}_seed{seed}", seed,
                                        evaluate=evaluate, eval_every=c.eval_every)
             m.eval()
             pred = predict(m, xte, c.max_depth, device).numpy()

@@ -53,7 +53,7 @@ def build(p: Params, arch: str, seed: int) -> PairedCGAN:
 def run(p: Params) -> dict:
     cfg = p.ch3
     c = cfg.high_resolution
-    device = choose_device(c.train.device)
+    device = choose_device(p.runtime.device)
     train, val = load_cityscapes(p, "train"), load_cityscapes(p, "val")
     scorer = Scorer(p, val, device)
     dataset = PairedDataset(one_hot(train.labels), to_gan(train.images), cfg.gan.jitter, nearest=(True, False))
@@ -68,7 +68,7 @@ def run(p: Params) -> dict:
         for strategy in ("baseline", "strategy1"):
             m = build(p, arch, cfg.seed)
             obj = Objective(lambdas(strategy), LOSSES[arch], feature_matching=c.feature_matching)
-            train_cgan(m, dataset, obj, c.train, cfg, RUNS / "high_resolution" / f"{arch}_{strategy}", cfg.seed)
+            train_cgan(m, dataset, obj, c.train, cfg, p.runtime, RUNS / "high_resolution" / f"{arch}_{strategy}", cfg.seed)
             m.eval()
             gen = generate_images(m.G, x_val, device)
             s = scorer(gen, with_fid=True)

@@ -50,7 +50,7 @@ def predict(m: PairedCGAN, images01: torch.Tensor, device) -> torch.Tensor:
 def run(p: Params) -> dict:
     cfg = p.ch3
     c = cfg.image2label
-    device = choose_device(c.train.device)
+    device = choose_device(p.runtime.device)
     train, val = load_cityscapes(p, "train"), load_cityscapes(p, "val")
     dataset = PairedDataset(to_gan(train.images), one_hot(train.labels), cfg.gan.jitter, nearest=(False, True))
 
@@ -65,7 +65,7 @@ def run(p: Params) -> dict:
     for strategy, name in MODELS.items():
         m = build(p, cfg.seed)
         obj = Objective(lambdas(strategy), c.gan_loss, l1=c.l1, l1_mask=_labelled)
-        _, history, _ = train_cgan(m, dataset, obj, c.train, cfg, RUNS / "image2label" / strategy, cfg.seed,
+        _, history, _ = train_cgan(m, dataset, obj, c.train, cfg, p.runtime, RUNS / "image2label" / strategy, cfg.seed,
                                    evaluate=evaluate, eval_every=c.eval_every)
         m.eval()
         pred = predict(m, val.images, device)

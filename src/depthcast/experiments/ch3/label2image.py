@@ -52,7 +52,7 @@ def build_pix2pix(p: Params, seed: int) -> PairedCGAN:
 def run(p: Params) -> dict:
     cfg = p.ch3
     c = cfg.label2image
-    device = choose_device(c.train.device)
+    device = choose_device(p.runtime.device)
     train, val = load_cityscapes(p, "train"), load_cityscapes(p, "val")
     scorer = Scorer(p, val, device)
     x_train, y_train = one_hot(train.labels), to_gan(train.images)
@@ -78,7 +78,7 @@ def run(p: Params) -> dict:
     for strategy in [BASELINE, ACONTRARIO, *c.strategies]:
         obj = Objective(lambdas(strategy), c.gan_loss, l1=c.l1)
         m = build_pix2pix(p, cfg.seed)
-        _, history, snaps = train_cgan(m, dataset, obj, c.train, cfg, RUNS / "label2image" / strategy, cfg.seed,
+        _, history, snaps = train_cgan(m, dataset, obj, c.train, cfg, p.runtime, RUNS / "label2image" / strategy, cfg.seed,
                                        evaluate=evaluate, eval_every=c.eval_every,
                                        snapshot_at=tuple(lengths) if strategy in (BASELINE, ACONTRARIO) else ())
         m.eval()

@@ -52,7 +52,7 @@ def train_segmenter(p: Params) -> dict:
         logits = net(images)
         return F.cross_entropy(logits, labels, ignore_index=IGNORE_INDEX), {}
 
-    result = fit(model, loss_fn, Flipped(), cfg.segmenter.train, SEG_DIR, seed=cfg.seed)
+    result = fit(model, loss_fn, Flipped(), cfg.segmenter.train, SEG_DIR, seed=cfg.seed, runtime=p.runtime)
     val = load_cityscapes(p, "val")
     seg = freeze(model)
     pred = batched(lambda x: seg(x).argmax(1), val.images, torch.device("cpu"))

@@ -72,7 +72,7 @@ def train_classifier(p: Params) -> dict:
         logits = net(images)
         return F.cross_entropy(logits, labels), {"acc": (logits.argmax(1) == labels).float().mean().detach()}
 
-    return fit(model, loss_fn, Labelled(x, y), cfg.classifier.train, CLS_DIR, seed=cfg.seed)
+    return fit(model, loss_fn, Labelled(x, y), cfg.classifier.train, CLS_DIR, seed=cfg.seed, runtime=p.runtime)
 
 
 def frozen_classifier(p: Params, device) -> Classifier:
@@ -169,7 +169,7 @@ def set_level_intervals(base: dict, ac: dict, real_feats: np.ndarray, n_boot: in
 def run(p: Params) -> dict:
     cfg = p.ch3
     c = cfg.single_label
-    device = choose_device(c.train.device)
+    device = choose_device(p.runtime.device)
     clf = frozen_classifier(p, device)
     x_train, y_train = load(p, True)
     x_test, y_test = load(p, False)
@@ -193,7 +193,8 @@ def run(p: Params) -> dict:
         # BigGAN's CIFAR settings use β1 = 0 and no decay; the cpu preset keeps the chapter's Adam
         w = lambdas(strategy)
         fit_alternating(m, opts, lambda mm, b, u: step(mm, b, u, w, c.z_dim, c.d_steps), Labelled(x_train, y_train),
-                        c.train, RUNS / "single_label" / strategy, seed=cfg.seed, schedulers=scheds)
+                        c.train, RUNS / "single_label" / strategy, seed=cfg.seed, runtime=p.runtime,
+                        schedulers=scheds)
         imgs = generate(m.G, z, labels, device)
         s = set_scores(clf, imgs, labels, real_feats, device)
         write_csv(per_image_path(name), [{"item": i, "label": int(lab), "predicted": int(pr), "accuracy": int(ok)}
