@@ -351,3 +351,40 @@ def test_instance_study_with_ema_resumes_after_sigkill_to_the_uninterrupted_weig
     ema, raw = load_file(full_dir / WEIGHTS_NAME), load_file(full_dir / RAW_WEIGHTS_NAME)
     assert state_dict_sha256(ema) != state_dict_sha256(raw)   # the EMA is not the raw weights
     assert uninterrupted["ema_weights_sha256"] == state_dict_sha256(ema)
+
+
+# ------------------------------------------------------------------------------- no measured time
+def test_neither_loop_writes_measured_time_into_its_run_folder(tmp_path):
+    """A run folder is a DVC output: the same run must write the same bytes, so the measured
+    speed goes to the progress bar only. Known answer: the exact set of curve files of each loop."""
+    from depthcast.config import TrainConfig
+    from depthcast.training.adversarial import fit_alternating
+
+    cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=2, checkpoint_every=2, log_every=1)
+    mse = torch.nn.functional.mse_loss
+    torch.manual_seed(0)
+    fit(toy.build_model(0.0), lambda net, b: (mse(net(b[0]), b[1]), {"abs_err": (net(b[0]) - b[1]).abs().mean()}),
+        toy.ToyDataset(), cfg, tmp_path / "one", seed=0, runtime=toy.RUNTIME)
+
+    torch.manual_seed(0)
+    modules = torch.nn.ModuleDict({"g": toy.build_model(0.0), "d": toy.build_model(0.0)})
+    optimizers = {k: torch.optim.Adam(m.parameters(), lr=1e-2) for k, m in modules.items()}
+
+    def step_fn(m, batch, update):
+        x, y = batch
+        update("g", mse(m["g"](x), y))
+        update("d", mse(m["d"](x), y))
+        return {}
+
+    fit_alternating(modules, optimizers, step_fn, toy.ToyDataset(), cfg, tmp_path / "two", seed=0, runtime=toy.RUNTIME)
+
+    def curves(run):
+        folder = tmp_path / run / "dvclive" / "plots" / "metrics"
+        return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*.tsv"))
+
+    assert curves("one") == ["train/abs_err.tsv", "train/loss.tsv", "train/lr.tsv"]
+    assert curves("two") == ["train/d_loss.tsv", "train/g_loss.tsv", "train/loss.tsv", "train/lr_d.tsv",
+                             "train/lr_g.tsv"]
+    for run in ("one", "two"):
+        written = [p for p in (tmp_path / run).rglob("*") if p.is_file()]
+        assert not [p for p in written if b"samples_per_s" in p.read_bytes()], run

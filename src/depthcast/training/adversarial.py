@@ -200,8 +200,9 @@ def _fit(info: dd.DistInfo, modules: nn.Module, optimizers: dict, step_fn: StepF
                     rate = window_steps * cfg.batch_size / max(now - window_start, 1e-9)
                     lrs = {f"train/lr_{n}": float(o.param_groups[0]["lr"]) for n, o in optimizers.items()}
                     losses = {f"train/{n}_loss": v for n, v in update.values.items()}
-                    curves.log(step, {"train/loss": value, **losses, **lrs, "train/samples_per_s": rate,
+                    curves.log(step, {"train/loss": value, **losses, **lrs,
                                       **{f"train/{k}": v for k, v in extra.items()}})
+                    curves.show(value, rate)   # the rate to the bar only (Curves.show)
                     window_start, window_steps = now, 0
                 curves.advance()
                 if step % cfg.checkpoint_every == 0 or step == cfg.max_steps:

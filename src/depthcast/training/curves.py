@@ -79,8 +79,11 @@ class Curves:
         for name, value in metrics.items():
             self.live.log_metric(name, value)
         self.live.sync()
-        self.bar.set_postfix({k.rsplit("/", 1)[-1]: f"{v:.4g}" for k, v in metrics.items()
-                              if k in ("train/loss", "train/samples_per_s")}, refresh=False)
+
+    def show(self, loss: float, samples_per_s: float) -> None:
+        """The bar's postfix. The measured rate is shown, never logged: a speed in the run folder
+        would change the folder's hash at every rerun (a stage's wall time: depthcast.stage_times)."""
+        self.bar.set_postfix(loss=f"{loss:.4g}", samples_per_s=f"{samples_per_s:.3g}", refresh=False)
 
     def advance(self, n: int = 1) -> None:
         self.bar.update(n)

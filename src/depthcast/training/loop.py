@@ -250,11 +250,9 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, runtime: 
                     extra = _mean_logs(logs, info.device)
                     now = time.perf_counter()
                     rate = window_steps * cfg.batch_size / max(now - window_start, 1e-9)
-                    # the rate goes to the bar only: a measured speed in the run folder would change the
-                    # folder's hash at every rerun (the stage's wall time is in depthcast.stage_times)
                     curves.log(step, {"train/loss": value, "train/lr": float(optimizer.param_groups[0]["lr"]),
                                       **{f"train/{k}": v for k, v in extra.items()}})
-                    curves.bar.set_postfix(loss=f"{value:.4g}", samples_per_s=f"{rate:.3g}", refresh=False)
+                    curves.show(value, rate)   # the rate to the bar only (Curves.show)
                     window_start, window_steps = now, 0
                 curves.advance()
                 if step % cfg.checkpoint_every == 0 or step == cfg.max_steps:
