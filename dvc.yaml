@@ -20,6 +20,7 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/runtime.py
     params:
       - runtime
@@ -38,6 +39,7 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/runtime.py
     params:
       - runtime
@@ -56,6 +58,7 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/runtime.py
     params:
       - runtime
@@ -74,6 +77,7 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/runtime.py
     params:
       - runtime
@@ -92,6 +96,7 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/runtime.py
     params:
       - runtime
@@ -110,6 +115,7 @@ stages:
       - src/depthcast/data/synth
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/runtime.py
     params:
       - runtime
@@ -131,6 +137,7 @@ stages:
       - src/depthcast/data/formats/synth_gt.py
       - src/depthcast/evaluation/lidar_points.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/runtime.py
       - data/synth/kitti
@@ -152,6 +159,7 @@ stages:
       - notebooks/data.py
       - src/depthcast/data/formats
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/report
       - data/reference/ch4/tab_staticVSdynamic.csv
       - data/reference/ch5/tab_distance_filtred.csv
@@ -181,6 +189,7 @@ stages:
     deps:
       - src/depthcast/experiments/background.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/runtime.py
     params:
@@ -197,6 +206,7 @@ stages:
       - notebooks/background.py
       - src/depthcast/experiments/background.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
       - results/background/metrics/depth_metrics.json
@@ -219,6 +229,7 @@ stages:
     cmd: python -m depthcast claims
     deps:
       - src/depthcast/claims
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - results/ch3/per_image/night_no_adapter.csv
       - results/ch3/per_image/night_two_phase.csv
@@ -282,8 +293,10 @@ stages:
     cmd: python -m depthcast notebook claims
     deps:
       - notebooks/claims.py
-      - results/claims.json
+      - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/report
+      - results/claims.json
     outs:
       - results/claims/claims.ipynb:
           cache: false
@@ -301,6 +314,7 @@ stages:
     deps:
       - src/depthcast/index_page.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - data/reference/thesis_labels.txt
       - results/claims.json
       - results/data/data.html
@@ -331,6 +345,7 @@ stages:
       - src/depthcast/evaluation/references.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
       - src/depthcast/runtime.py
@@ -369,6 +384,7 @@ stages:
       - src/depthcast/evaluation/references.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
       - src/depthcast/runtime.py
@@ -411,6 +427,7 @@ stages:
       - src/depthcast/evaluation/references.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
       - src/depthcast/runtime.py
@@ -446,6 +463,7 @@ stages:
       - src/depthcast/data/formats/common.py
       - src/depthcast/experiments/pretrain.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/models/encoders.py
       - src/depthcast/runtime.py
       - src/depthcast/training/__init__.py
@@ -479,6 +497,7 @@ stages:
       - src/depthcast/experiments/ch4.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -531,6 +550,7 @@ stages:
       - src/depthcast/experiments/ch4.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -579,6 +599,7 @@ stages:
       - src/depthcast/experiments/ch4_segmenter.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/models/depth_decoder.py
       - src/depthcast/models/encoders.py
       - src/depthcast/models/fpn.py
@@ -628,6 +649,7 @@ stages:
         - src/depthcast/experiments/ch4_segmenter.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
@@ -692,6 +714,7 @@ stages:
         - src/depthcast/experiments/ch4_segmenter.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
@@ -754,6 +777,7 @@ stages:
       - src/depthcast/experiments/ch4_segmenter.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -819,6 +843,7 @@ stages:
         - src/depthcast/experiments/ch4_segmenter.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
@@ -885,6 +910,7 @@ stages:
         - src/depthcast/experiments/ch4_segmenter.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
@@ -928,6 +954,7 @@ stages:
       - src/depthcast/claims
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/runtime.py
       - results/ch4/per_image/A1.csv
@@ -968,6 +995,7 @@ stages:
       - src/depthcast/experiments/ch4_segmenter.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -1060,6 +1088,7 @@ stages:
         - src/depthcast/experiments/ch5.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/models/depth_decoder.py
@@ -1119,6 +1148,7 @@ stages:
         - src/depthcast/experiments/ch5.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
@@ -1167,6 +1197,7 @@ stages:
       - src/depthcast/evaluation/references.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/models/registry.py
       - src/depthcast/runtime.py
@@ -1209,6 +1240,7 @@ stages:
       - src/depthcast/experiments/ch5_references.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -1301,6 +1333,7 @@ stages:
         - src/depthcast/experiments/ch5.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/pose.py
@@ -1355,6 +1388,7 @@ stages:
       - src/depthcast/experiments/ch5.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/pose.py
@@ -1419,6 +1453,7 @@ stages:
       - src/depthcast/experiments/ch5_diagnosis.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -1484,6 +1519,7 @@ stages:
       - src/depthcast/claims
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/runtime.py
       - results/ch5/per_image/ours_500ms.csv
@@ -1521,6 +1557,7 @@ stages:
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
       - src/depthcast/stage_times.py
@@ -1589,6 +1626,7 @@ stages:
       - src/depthcast/experiments/ch6.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/models/depth_decoder.py
@@ -1637,6 +1675,7 @@ stages:
         - src/depthcast/experiments/ch6.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/models/depth_decoder.py
@@ -1695,6 +1734,7 @@ stages:
         - src/depthcast/experiments/ch6_evaluation.py
         - src/depthcast/geometry
         - src/depthcast/io.py
+        - src/depthcast/layout.py
         - src/depthcast/losses/photometric.py
         - src/depthcast/losses/reprojection.py
         - src/depthcast/metrics/depth.py
@@ -1757,6 +1797,7 @@ stages:
       - src/depthcast/experiments/ch6_generalisation.py
       - src/depthcast/geometry
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/photometric.py
       - src/depthcast/losses/reprojection.py
       - src/depthcast/metrics/depth.py
@@ -1806,6 +1847,7 @@ stages:
       - src/depthcast/claims
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/runtime.py
       - results/ch6/per_image
@@ -1829,6 +1871,7 @@ stages:
       - src/depthcast/claims
       - src/depthcast/evaluation/intervals.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/metrics/depth.py
       - src/depthcast/report
       - src/depthcast/stage_times.py
@@ -1872,6 +1915,7 @@ stages:
       - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
@@ -1899,6 +1943,7 @@ stages:
       - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
@@ -1927,6 +1972,7 @@ stages:
       - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
@@ -1959,6 +2005,7 @@ stages:
       - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
@@ -1993,6 +2040,7 @@ stages:
       - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
@@ -2025,6 +2073,7 @@ stages:
       - src/depthcast/data/formats/robotcar.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
       - src/depthcast/metrics/segmentation.py
@@ -2086,6 +2135,7 @@ stages:
       - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/report
       - results/claims.json
       - data/reference/ch3/tab_results_adaptation.csv
@@ -2136,6 +2186,7 @@ stages:
       - src/depthcast/experiments/ch3/depth.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/gan.py
@@ -2181,6 +2232,7 @@ stages:
       - src/depthcast/experiments/ch3/segmenter.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/gan.py
@@ -2215,6 +2267,7 @@ stages:
       - src/depthcast/experiments/ch3/segmenter.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/gan.py
@@ -2267,6 +2320,7 @@ stages:
       - src/depthcast/experiments/ch3/segmenter.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/gan.py
@@ -2309,6 +2363,7 @@ stages:
       - src/depthcast/experiments/ch3/image2label.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/image.py
@@ -2352,6 +2407,7 @@ stages:
       - src/depthcast/experiments/ch3/single_label.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/gan.py
@@ -2385,6 +2441,7 @@ stages:
       - src/depthcast/experiments/ch3/single_label.py
       - src/depthcast/experiments/ch3_adapter.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/metrics/gan.py
@@ -2426,6 +2483,7 @@ stages:
       - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/io.py
+      - src/depthcast/layout.py
       - src/depthcast/losses/acontrario.py
       - src/depthcast/losses/gan.py
       - src/depthcast/report

@@ -18,8 +18,9 @@ from typing import Callable
 
 from depthcast.config import BenchConfig
 from depthcast.io import atomic_write_json
+from depthcast.layout import BENCH
 
-OUT = Path("results/bench")
+OUT = BENCH
 
 
 def machine() -> dict:

@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from depthcast import layout
 from depthcast.config import DATASETS, DEFAULT_PARAMS, PRESETS, ConfigError, dump_params, load_params, preset
 from depthcast.errors import UserError
 from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
@@ -105,7 +106,7 @@ def _ch4_segmenter(args) -> int:
     p = load_params(args.params)
     section = dict(p.ch4.instance.segmenter, kitti_root=str(p.data.root("kitti")), seed=p.seed)
     quality = ch4_segmenter.train(section, p.runtime)
-    out = Path("results/ch4/segmenter") / ch4_segmenter.QUALITY_NAME   # the small copy kept in git
+    out = layout.result_dir("ch4", "segmenter") / ch4_segmenter.QUALITY_NAME   # the small copy kept in git
     atomic_write_json(out, quality)
     fmt = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731  (None: no such instance in the test images)
     per_class = ", ".join(f"{c} {fmt(q['ap50'])}" for c, q in quality["per_class"].items())
@@ -205,11 +206,11 @@ def _pretrain(args) -> int:
 
 
 def _evaluate(args) -> int:
-    from depthcast.evaluation.depth import as_forecast, evaluate, output_paths
+    from depthcast.evaluation.depth import as_forecast, evaluate
     from depthcast.models.registry import load_depth_model
 
     p = load_params(args.params)
-    check_writable(*(path.parent for path in output_paths(args.chapter, args.model).values()))
+    check_writable(*(path.parent for path in layout.evaluation_paths(args.chapter, args.model).values()))
     model = as_forecast(load_depth_model(args.family, args.run_dir, p), args.target_offset)
     result = evaluate(model, p, chapter=args.chapter, name=args.model)
     fmt = lambda row: "null" if row is None else f"{row['abs_rel']:.4f}"  # noqa: E731
@@ -218,7 +219,7 @@ def _evaluate(args) -> int:
           f"({result['_meta']['n_images']} images)")
     for note in result["_meta"]["notes"]:
         print(f"note: {note}")
-    for path in output_paths(args.chapter, args.model).values():
+    for path in layout.evaluation_paths(args.chapter, args.model).values():
         print(f"wrote {path}")
     return 0
 
@@ -331,14 +332,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("notebook", _notebook, "stage: execute notebooks/NAME.py with papermill into results/NAME/")
     p.add_argument("name")
     p = command("claims", _claims, "stage: evaluate the claims ledger into results/claims.json", params=False)
-    p.add_argument("--results", default="results")
-    p.add_argument("-o", "--output", default="results/claims.json")
+    p.add_argument("--results", default=str(layout.RESULTS))
+    p.add_argument("-o", "--output", default=str(layout.CLAIMS))
     command("lidar-points", _lidar_points, "stage: the valid LiDAR points of the Eigen test split, per frame and "
             "as a depth histogram, into results/data/lidar_points.{csv,json}")
     p = command("intervals", _intervals, "stage: the bootstrap intervals a chapter's notebook shows, into "
                 "results/CHAPTER/intervals.csv")
     p.add_argument("chapter", choices=["ch4", "ch5", "ch6"])
-    p.add_argument("--results", default="results")
+    p.add_argument("--results", default=str(layout.RESULTS))
     command("index", _index, "stage: render results/index.html, the page a reader starts from", params=False)
     command("pretrain", _pretrain, "stage: pre-train the encoder on the synthetic object crops (ImageNet stand-in)")
     p = command("train", _train, "stage: train a depth model of a chapter into runs/CHAPTER/MODEL")
@@ -382,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "present (a reference; today's depth reused as the forecast); a forecaster has its own")
     p = command("reference", _reference, "stage: fit a reference predictor (train_mean) into runs/references/")
     p.add_argument("name")
-    p.add_argument("--run-dir", type=Path, default=Path("runs/references"))
+    p.add_argument("--run-dir", type=Path, default=layout.REFERENCE_RUNS)
     p = command("ch3-adapter", _ch3_adapter, "stage: chapter 3 day→night adapter (M, CycleGAN, two-phase and "
                 "end-to-end adapters, evaluation)")
     p.add_argument("step", choices=("segmenter", "cyclegan", "two_phase", "end_to_end", "test_generator", "evaluate"))

@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from ruamel.yaml import YAML, YAMLError
 from typing_extensions import TypedDict
 
+from depthcast import layout
 from depthcast.errors import UserError
 
 PRESETS = ("smoke", "cpu", "paper")
@@ -1002,12 +1003,13 @@ _OBJECTIVE = dict(ssim_alpha=0.15, smoothness=1e-3, scales=4, min_reprojection=T
 
 
 # the encoder `python -m depthcast pretrain` leaves (stage pretrain_encoder): the ImageNet stand-in
-CROPS_WEIGHTS = "runs/pretrain/resnet18/model.safetensors"
+CROPS_WEIGHTS = (layout.run_dir("pretrain", "resnet18") / "model.safetensors").as_posix()
 # the trained chapter-4 baseline's encoders (experiments/ch4.export_encoders): the shared starting
 # point of every instance-study model in the cpu and smoke presets (the tables say so)
-TRUNK_DEPTH_WEIGHTS = "runs/ch4/monodepth2/depth_encoder.safetensors"
-TRUNK_POSE_WEIGHTS = "runs/ch4/monodepth2/pose_encoder.safetensors"
-TRUNK_MODEL_WEIGHTS = "runs/ch4/monodepth2/model.safetensors"   # the whole baseline (chapter 5 reads its decoder)
+_TRUNK = layout.run_dir("ch4", "monodepth2")
+TRUNK_DEPTH_WEIGHTS = (_TRUNK / "depth_encoder.safetensors").as_posix()
+TRUNK_POSE_WEIGHTS = (_TRUNK / "pose_encoder.safetensors").as_posix()
+TRUNK_MODEL_WEIGHTS = (_TRUNK / "model.safetensors").as_posix()   # the whole baseline (chapter 5 reads its decoder)
 
 
 # The sigmoid's depth floor D >= min_depth (D = 1 / (a sigma + b)) is in the network's own units, and

@@ -25,8 +25,8 @@ from urllib.parse import quote, unquote
 
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_text
+from depthcast.layout import RESULTS, bench_dir, claims_path, index_path
 
-RESULTS = Path("results")
 THESIS_LABELS = Path("data/reference/thesis_labels.txt")
 
 # The notebooks in reading order: results/<name>/<name>.html.
@@ -175,7 +175,7 @@ def _statement(claim: dict) -> str:
 
 def render(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> str:
     """The page as HTML text (links relative to ``results/``)."""
-    claims_file = results / "claims.json"
+    claims_file = claims_path(results)
     if not claims_file.is_file():
         raise UserError(f"{claims_file}: not found (run the claims stage first)")
     claims = json.loads(claims_file.read_text(encoding="utf-8"))
@@ -243,7 +243,7 @@ def render(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> str:
                          f"<td><a href=\"{_href(art.path)}\">{_e(art.path.as_posix())}</a></td><td>{section}</td></tr>")
         parts.append("</table>")
 
-    times = stage_times(results / "bench")
+    times = stage_times(bench_dir(results))
     parts.append('<h2 id="times">Run time per stage</h2>')
     if times:
         parts.append("<p>Wall-clock minutes each stage recorded the last time <code>dvc repro</code> ran it "
@@ -316,7 +316,7 @@ def write(results: Path = RESULTS, thesis_labels: Path = THESIS_LABELS) -> Path:
     broken = _broken_links(text, results)
     if broken:
         raise UserError(f"{results / 'index.html'}: {len(broken)} links resolve to nothing, e.g. {broken[0]}")
-    return atomic_write_text(results / "index.html", text)
+    return atomic_write_text(index_path(results), text)
 
 
 _HEAD = """<!DOCTYPE html>

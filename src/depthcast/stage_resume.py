@@ -28,6 +28,7 @@ from pathlib import Path
 
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_json
+from depthcast.layout import RUNS
 
 FINISHED = "train_metrics.json"   # written last by training.loop.write_final
 STORE = Path(".dvc/tmp/depthcast-resume")
@@ -67,7 +68,8 @@ def configuration(root: Path, stage_name: str) -> tuple[dict, list[Path]]:
             else:
                 path = root / str(dep.def_path)
                 deps[str(dep.def_path)] = _digest(path) if path.exists() else None
-        runs = [root / str(o.def_path) for o in stage.outs if o.persist and str(o.def_path).startswith("runs/")]
+        runs = [root / str(o.def_path) for o in stage.outs
+                if o.persist and str(o.def_path).startswith(f"{RUNS.as_posix()}/")]
     # as it will read back from the store (JSON: lists for tuples, str for anything exotic)
     return json.loads(json.dumps({"cmd": stage.cmd, "params": params, "deps": deps}, default=str)), runs
 

@@ -33,6 +33,7 @@ from depthcast.claims.evidence import (
     subset_gap,
 )
 from depthcast.claims.registry import REGISTRY, ClaimResult, claim
+from depthcast.layout import RESULTS
 
 DEPTH = ["abs_rel", "rmse", "rmse_log"]
 
@@ -344,7 +345,7 @@ def _c6_5(root: Path) -> ClaimResult:
         root, paired_improvement(root, per_image("ch6", "e1_unshared/t5"), per_image("ch6", "ours/t5"), ["abs_rel"]))
 
 
-def evaluate_all(results_root: str | Path = "results") -> dict[str, dict]:
+def evaluate_all(results_root: str | Path = RESULTS) -> dict[str, dict]:
     """Every claim of the ledger, evaluated: JSON-ready dicts keyed by claim id."""
     root = Path(results_root)
     out = {}

@@ -65,11 +65,8 @@ of both definitions and their shares are then null and ``_meta.notes`` says why.
 
 from __future__ import annotations
 
-import csv
 import inspect
-import io
 import re
-import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -84,10 +81,10 @@ from depthcast.data.formats.common import DatasetFormatError
 from depthcast.data.kitti_frames import resize_image
 from depthcast.errors import UserError
 from depthcast.evaluation.kitti_gt import TEST_SPLIT, Drives, ground_truth
-from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write_json, atomic_write_text, csv_text, write_npz
+from depthcast.layout import RESULTS, evaluation_paths
 from depthcast.metrics.depth import METRIC_NAMES, EvalProtocol, EvaluationError, crop_mask, evaluate_image
 
-RESULTS = Path("results")
 CHAPTERS = ("ch3", "ch4", "ch5", "ch6")
 
 # Distance ranges of thesis tab:distance_filtred, by GT depth in metres: label, low, high, high included.
@@ -276,12 +273,6 @@ def _check_name(name: str, what: str) -> str:
     return name
 
 
-def output_paths(chapter: str, name: str, results: Path = RESULTS) -> dict[str, Path]:
-    return {"metrics": results / chapter / "metrics" / f"{name}.json",
-            "per_image": results / chapter / "per_image" / f"{name}.csv",
-            "samples": results / chapter / "samples" / f"{name}.npz"}
-
-
 def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS, progress: bool = True) -> dict:
     """Evaluate ``model`` (a :class:`~depthcast.models.registry.DepthModel`) on the KITTI test
     split of ``params``; write the three result files (module doc) and return the metrics dict.
@@ -348,23 +339,23 @@ def evaluate(model, params, *, chapter: str, name: str, results: Path = RESULTS,
         "ranges_m": {label: [lo, hi] for label, lo, hi, _ in RANGES},
         "notes": [] if masks else [NO_MASKS_NOTE],
     }
-    paths = output_paths(chapter, name, results)
+    paths = evaluation_paths(chapter, name, results)
     atomic_write_text(paths["per_image"], per_image_csv(scores))
     _write_samples(paths["samples"], samples, masks)
     atomic_write_json(paths["metrics"], result)  # last: its presence means the evaluation completed
     return result
 
 
+PER_IMAGE_COLUMNS = ("item", "sequence", "frame", "side", "subset", "n_points", "scale", *METRIC_NAMES)
+
+
 def per_image_csv(scores: Sequence[ImageScore]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["item", "sequence", "frame", "side", "subset", "n_points", "scale", *METRIC_NAMES])
-    for s in scores:
-        for subset, row in s.metrics.items():
-            if row:
-                w.writerow([s.item, s.extra.get("sequence", ""), s.extra.get("frame", ""), s.extra.get("side", ""),
-                            subset, s.counts[subset], f"{s.scale:.10g}", *(f"{row[m]:.10g}" for m in METRIC_NAMES)])
-    return buf.getvalue()
+    """One row per image and subset with points (floats round-trip exact: ``depthcast.io.csv_text``)."""
+    rows = [{"item": s.item, "sequence": s.extra.get("sequence", ""), "frame": s.extra.get("frame", ""),
+             "side": s.extra.get("side", ""), "subset": subset, "n_points": s.counts[subset], "scale": s.scale,
+             **{m: row[m] for m in METRIC_NAMES}}
+            for s in scores for subset, row in s.metrics.items() if row]
+    return csv_text(rows, PER_IMAGE_COLUMNS)
 
 
 def _keep_sample(samples, drive, entry, frame, gt, pred, scale, protocol, dynamic, masks) -> None:
@@ -389,18 +380,4 @@ def _write_samples(path: Path, samples: dict, masks: bool) -> None:
     arrays["items"] = np.array(samples.get("items", []), dtype=str)
     arrays["scale"] = np.array(samples.get("scale", []), dtype=np.float64)
     arrays["has_synth_gt"] = np.array(masks)
-    atomic_write(path, lambda f: f.write(npz_bytes(arrays)))
-
-
-def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    """``np.savez_compressed`` content, byte-identical on every rerun (numpy stamps the zip
-    entries with the current time, which would make a committed output change on each run)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for key, value in arrays.items():
-            array = io.BytesIO()
-            np.lib.format.write_array(array, np.asarray(value), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            zf.writestr(info, array.getvalue())
-    return buf.getvalue()
+    write_npz(path, arrays)

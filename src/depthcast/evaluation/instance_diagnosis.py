@@ -29,7 +29,6 @@ motion is the identity: its flow error is the rigid one).
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +44,9 @@ from depthcast.evaluation.object_poses import load_study_model
 from depthcast.experiments import ch4_instance as ci
 from depthcast.geometry import backproject, invert_intrinsics, source_pixel_coords
 from depthcast.geometry.projection import EPS_DEPTH
-from depthcast.io import atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write_json, write_csv
+from depthcast.layout import RESULTS, result_dir
 
-RESULTS = Path("results")
 
 
 def scale_translation(T: torch.Tensor, scale: float) -> torch.Tensor:
@@ -159,10 +158,8 @@ def diagnose(name: str, params, results: Path = RESULTS, progress: bool = True,
     table = pd.DataFrame(rows)
     summary = summarise(table)
     summary.update(model=name, n_images=len(snippets.entries))
-    folder = results / "ch4" / "diagnosis"
-    buf = io.StringIO()
-    table.to_csv(buf, index=False, float_format="%.6g")
-    atomic_write_text(folder / f"{name}.csv", buf.getvalue())
+    folder = result_dir("ch4", "diagnosis", results)
+    write_csv(folder / f"{name}.csv", table)
     atomic_write_json(folder / f"{name}.json", summary)
     return summary
 

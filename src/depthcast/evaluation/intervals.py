@@ -31,8 +31,9 @@ import numpy as np
 import pandas as pd
 
 from depthcast.claims.bootstrap import Interval, bootstrap_items, bootstrap_mean
-from depthcast.config import Params
-from depthcast.io import atomic_write
+from depthcast.config import GENERALISATION, Params
+from depthcast.io import write_csv
+from depthcast.layout import METRICS, RESULTS, per_image_path, result_dir
 
 Kind = Literal["mean", "difference", "ratio"]
 FILE = "intervals.csv"
@@ -48,7 +49,7 @@ class Sample:
     metric: str = "abs_rel"
 
     def path(self, results_root: Path) -> Path:
-        return Path(results_root) / self.chapter / "per_image" / f"{self.key}.csv"
+        return per_image_path(self.chapter, self.key, results_root)
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,7 @@ CH6_STATIC_VS_DYNAMIC = (("ch4", "manydepth"), ("ch4", "ours"), ("ch6", "ours/t0
 
 
 def _generalisation_sets(results_root: Path, model: str) -> list[str]:
-    path = Path(results_root) / "ch6" / "metrics" / "generalisation" / f"{model}.json"
+    path = result_dir("ch6", METRICS, results_root) / GENERALISATION / f"{model}.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: missing (stage generalise_ch6 writes it)")
     return list(json.loads(path.read_text())["sets"])
@@ -206,7 +207,7 @@ def _ch6(params: Params, results_root: Path) -> list[Comparison]:
 COMPARISONS: dict[str, Callable[[Params, Path], list[Comparison]]] = {"ch4": _ch4, "ch5": _ch5, "ch6": _ch6}
 
 
-def write(chapter: str, params: Params, results_root: str | Path = "results") -> Path:
+def write(chapter: str, params: Params, results_root: str | Path = RESULTS) -> Path:
     """Compute every interval ``chapter`` reports into ``results/<chapter>/intervals.csv``."""
     if chapter not in COMPARISONS:
         raise ValueError(f"no intervals for chapter {chapter!r}; choose one of {', '.join(COMPARISONS)}")
@@ -214,8 +215,7 @@ def write(chapter: str, params: Params, results_root: str | Path = "results") ->
     cache: dict = {}
     rows = [compute(c, root, cache) for c in COMPARISONS[chapter](params, root)]
     table = pd.DataFrame(rows, columns=list(COLUMNS))
-    text = table.to_csv(index=False, float_format="%.17g", lineterminator="\n")
-    path = atomic_write(root / chapter / FILE, lambda f: f.write(text.encode()))
+    path = write_csv(result_dir(chapter, root=root) / FILE, table)
     print(f"{chapter}: {len(table)} intervals written to {path}")
     return path
 

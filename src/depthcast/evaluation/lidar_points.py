@@ -23,10 +23,11 @@ from tqdm import tqdm
 
 from depthcast.config import Params
 from depthcast.data.formats import kitti_raw, synth_gt
-from depthcast.io import atomic_write, atomic_write_json
+from depthcast.io import atomic_write_json, write_csv
+from depthcast.layout import result_dir
 from depthcast.metrics.depth import crop_mask
 
-OUT = Path("results/data")
+OUT = result_dir("data")
 RANGES_M = {"0-10m": (0.0, 10.0), "10-30m": (10.0, 30.0), "30-80m": (30.0, np.inf)}  # [lo, hi) m
 HIST_BINS_M = np.geomspace(0.1, 300, 71)  # logarithmic: ranges from NYU's metres to KITTI's 80 m
 
@@ -71,8 +72,7 @@ def write(params: Params, out: Path = OUT) -> tuple[Path, Path]:
         offcentre, depth_diff = max(offcentre, off), max(depth_diff, diff)
     points = np.concatenate(depths) if depths else np.zeros(0, np.float32)
     has_dynamic = all(r["dynamic"] is not None for r in rows)
-    table = pd.DataFrame(rows).to_csv(index=False, lineterminator="\n")
-    csv_path = atomic_write(out / "lidar_points.csv", lambda f: f.write(table.encode()))
+    csv_path = write_csv(out / "lidar_points.csv", pd.DataFrame(rows))
     counts, _ = np.histogram(points, HIST_BINS_M)
     summary = {
         "frames": len(rows), "points": int(len(points)),

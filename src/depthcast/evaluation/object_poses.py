@@ -18,7 +18,6 @@ object motion (``|t_gt|``), for moving and for parked instances separately. Writ
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 from typing import Any
@@ -33,9 +32,9 @@ from depthcast.errors import UserError
 from depthcast.evaluation.depth import item_id
 from depthcast.evaluation.instance_snippets import TestSnippets
 from depthcast.experiments import ch4_instance as ci
-from depthcast.io import atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write_json, write_csv
+from depthcast.layout import RESULTS, result_dir
 
-RESULTS = Path("results")
 
 
 def load_model(name: str, params) -> torch.nn.Module:
@@ -115,9 +114,7 @@ def evaluate(name: str, params, results: Path = RESULTS, progress: bool = True) 
             "difference_ci95_m": [interval.low, interval.high] if interval else None,
             "share_better_than_zero": float((diff < 0).mean()) if len(diff) else float("nan"),
         }
-    out = results / "ch4" / "object_poses"
-    buf = io.StringIO()
-    table.to_csv(buf, index=False, float_format="%.6g")
-    atomic_write_text(out / f"{name}.csv", buf.getvalue())
+    out = result_dir("ch4", "object_poses", results)
+    write_csv(out / f"{name}.csv", table)
     atomic_write_json(out / f"{name}.json", summary)
     return summary

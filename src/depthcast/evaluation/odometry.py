@@ -21,8 +21,6 @@ claims ledger pairs across models.
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -32,10 +30,10 @@ from scipy.spatial.transform import Rotation
 
 from depthcast.data.formats import kitti_odometry
 from depthcast.data.odometry_frames import OdometryFrames
-from depthcast.io import atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write_json, write_csv
+from depthcast.layout import RESULTS, per_image_path, result_dir
 from depthcast.metrics.pose import TRACK_LENGTH, ate_summary, compute_ate, snippet_positions
 
-RESULTS = Path("results")
 StepPredictor = Callable[[str, Sequence[int]], torch.Tensor]   # (sequence, ts) -> (len(ts), 4, 4) T_{t, t+n}
 
 
@@ -106,10 +104,8 @@ def evaluate_pose(step: StepPredictor, frames: OdometryFrames, sequences: Sequen
               "translation_cosine": {"mean": float(cos.mean()), "min": float(cos.min()), "n": int(cos.size)},
               "_meta": {"model": name, "horizon": n, "context": context, "track_length": TRACK_LENGTH,
                         "snippet": f"{TRACK_LENGTH} poses {n} frames apart", **(meta or {})}}
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["item", "sequence", "start", "ate"])
-    writer.writerows((item, seq, s, f"{ate:.10g}") for item, seq, s, ate in rows)
-    atomic_write_text(results / "ch5" / "per_image" / f"pose_{name}_ate.csv", buf.getvalue())
-    atomic_write_json(results / "ch5" / "pose" / f"{name}.json", result)   # last: its presence means complete
+    write_csv(per_image_path("ch5", f"pose_{name}_ate", results),
+              [dict(item=item, sequence=seq, start=s, ate=ate) for item, seq, s, ate in rows],
+              ("item", "sequence", "start", "ate"))
+    atomic_write_json(result_dir("ch5", "pose", results) / f"{name}.json", result)   # last: its presence means complete
     return result

@@ -40,10 +40,11 @@ from depthcast.data.formats.common import DatasetFormatError, require_file
 from depthcast.errors import UserError
 from depthcast.evaluation.kitti_gt import TRAIN_SPLIT, Drives, ground_truth
 from depthcast.io import atomic_write_json
+from depthcast.layout import REFERENCE_RUNS
 from depthcast.metrics.depth import crop_mask
 from depthcast.models.registry import DepthModel
 
-REFERENCE_DIR = Path("runs/references")
+REFERENCE_DIR = REFERENCE_RUNS
 
 
 @dataclass(frozen=True)

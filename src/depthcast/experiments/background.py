@@ -18,9 +18,10 @@ import torch
 
 from depthcast.config import BackgroundConfig, DepthEvalConfig
 from depthcast.io import atomic_write_json
+from depthcast.layout import metrics_path
 from depthcast.metrics.depth import METRICS, EvalProtocol, compute_depth_errors, docstring_field, evaluate_image
 
-OUT = Path("results/background/metrics/depth_metrics.json")
+OUT = metrics_path("background", "depth_metrics")
 
 HAND_GT = [2.0, 4.0, 8.0, 10.0]
 HAND_PRED = [1.0, 4.0, 10.0, 5.0]

@@ -43,12 +43,13 @@ from torch import nn
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from depthcast import layout
 from depthcast.config import Ch3AdapterConfig, Params
 from depthcast.data.formats.cityscapes import NUM_TRAIN_CLASSES, TRAIN_CLASS_NAMES
 from depthcast.data.formats.common import DatasetFormatError
 from depthcast.data.formats.robotcar import RobotCarTraversal, paired_frames
 from depthcast.errors import UserError
-from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write_json, write_csv, write_npz
 from depthcast.metrics.image import detail_share_ratio
 from depthcast.metrics.segmentation import IGNORE_INDEX, confusion_matrix, per_class_iou, scores
 from depthcast.models.adapter import Adapter, adapter_loss
@@ -57,11 +58,11 @@ from depthcast.models.segmentation import DeepLabV3Plus, freeze
 from depthcast.training import WEIGHTS_NAME, choose_device, fit, seed_everything
 from depthcast.training.adversarial import fit_alternating, linear_decay
 
-RUNS = Path("runs/ch3_adapter")
+RUNS = layout.run_dir("ch3_adapter")
 STEPS = ("segmenter", "cyclegan", "two_phase", "end_to_end", "test_generator")
-RESULTS = Path("results/ch3")
-METRICS = RESULTS / "metrics" / "adapter.json"
-SAMPLES = RESULTS / "samples" / "adapter.npz"
+RESULTS = layout.result_dir("ch3")   # its results sit beside the a contrario cGAN's, as the thesis's chapter
+METRICS = layout.metrics_path("ch3", "adapter")
+SAMPLES = layout.samples_path("ch3", "adapter")
 SYSTEMS = ("no_adapter", "two_phase", "end_to_end")
 PROTOCOLS = {"exact": "", "m_day": "_m_day"}   # label source -> per-image file suffix
 TEST_SETS = {"rendered": "", "generated": "_generated"}   # night test images -> per-image file infix
@@ -78,7 +79,7 @@ def run_dir(step: str) -> Path:
 
 
 def per_image_path(system: str, protocol: str, test_set: str = "rendered") -> Path:
-    return RESULTS / "per_image" / f"night_{system}{TEST_SETS[test_set]}{PROTOCOLS[protocol]}.csv"
+    return layout.per_image_path("ch3", f"night_{system}{TEST_SETS[test_set]}{PROTOCOLS[protocol]}")
 
 
 # ------------------------------------------------------------------------------------------ data
@@ -476,25 +477,6 @@ def _per_image_rows(pred: np.ndarray, labels: np.ndarray, items: np.ndarray) -> 
     return rows
 
 
-def write_npz(f, arrays: dict[str, np.ndarray]) -> None:
-    """``np.savez_compressed`` with fixed zip timestamps, so the same arrays give the same bytes."""
-    import zipfile
-
-    with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            with zf.open(info, "w", force_zip64=True) as out:
-                np.lib.format.write_array(out, np.asarray(arr), allow_pickle=False)
-
-
-def _write_csv(path: Path, rows: list[dict]) -> Path:
-    cols = list(rows[0])
-    lines = [",".join(cols)] + [",".join(repr(r[c]) if isinstance(r[c], float) else str(r[c]) for c in cols)
-                                for r in rows]
-    return atomic_write_text(path, "\n".join(lines) + "\n")
-
-
 def _dataset_scores(pred: np.ndarray, labels: np.ndarray) -> dict:
     cm = confusion_matrix(pred, labels, NUM_TRAIN_CLASSES)
     iou = per_class_iou(cm)
@@ -567,8 +549,8 @@ def evaluate(p: Params) -> dict:
         result["night" if test_set == "rendered" else "generated_night"] = scored
         for system in SYSTEMS:
             for protocol, lab in label_sets.items():
-                _write_csv(per_image_path(system, protocol, test_set),
-                           _per_image_rows(preds[test_set][system], lab, night.timestamps))
+                write_csv(per_image_path(system, protocol, test_set),
+                          _per_image_rows(preds[test_set][system], lab, night.timestamps))
     result["adapted_detail_share"] = {t: adapted_detail(adapted[t], test_sets[t][0]) for t in TEST_SETS}
 
     # The day→night translations of the day test frames, against the real night render of the
@@ -604,7 +586,7 @@ def evaluate(p: Params) -> dict:
         **{f"translation_l1_{k}": v[idx] for k, v in per_frame_err.items()},
     }
 
-    atomic_write(SAMPLES, lambda f: write_npz(f, samples))
+    write_npz(SAMPLES, samples)
     atomic_write_json(METRICS, result)
     return result
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 
+from depthcast import layout
 from depthcast.config import Ch4Config, Params
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, split_index
 from depthcast.data.sequences import CH4, SnippetAugment, SnippetDataset, SnippetSpec
@@ -29,7 +30,7 @@ from depthcast.training import WEIGHTS_NAME, fit
 __all__ = ["CH4", "MODELS", "RUNS", "MonocularDepthPose", "TrainValidation", "build_model", "depth_predictor",
            "load_monodepth2", "make_loss_fn", "train", "training_set"]
 
-RUNS = Path("runs/ch4")
+RUNS = layout.run_dir("ch4")
 MODELS = ("monodepth2",)  # what `python -m depthcast train ch4 NAME` trains
 
 

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from depthcast import layout
 from depthcast.config import Ch4Config, Ch4VariantConfig, Params
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, parse_sequence, sequence_name, split_index
@@ -59,7 +60,7 @@ __all__ = ["INSTANCE_ID_BASE", "OURS_VARIANT", "ConfigurationError", "InstanceKi
            "build_model", "instances_from_ids", "load_trained", "make_loss", "ours_options", "train", "training_set",
            "variant"]
 
-RUNS = Path("runs/ch4")
+RUNS = layout.run_dir("ch4")
 #: ``ours`` is the full model of tab:results, the ablation A7 (EfficientNet-b6 in the thesis)
 OURS_VARIANT = "A7"
 EMA_NAME = WEIGHTS_NAME                 # fit writes the averaged weights as *the* model

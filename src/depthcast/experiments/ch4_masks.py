@@ -17,11 +17,12 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
+from depthcast import layout
 from depthcast.depthkit.instances import Instances
 from depthcast.models.instance_depth import pad_instances
 from depthcast.models.insta_dm import gather_matched, match_instances
 
-SEGMENTER_RUN = Path("runs/ch4_segmenter")
+SEGMENTER_RUN = layout.run_dir("ch4_segmenter")
 
 
 def instances_from_masks(target: Sequence[tuple[torch.Tensor, torch.Tensor]],

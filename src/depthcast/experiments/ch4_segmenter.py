@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from depthcast import layout
 from depthcast.data.formats import kitti_raw, synth_gt
 from depthcast.data.kitti_frames import TEST_SPLIT, TRAIN_SPLIT, KittiFrames, sequence_name
 from depthcast.io import atomic_write_json
@@ -37,7 +38,7 @@ from depthcast.models.instance_segmenter import (CLASSES, DEFAULT_CLASS_MAP, Seg
 if TYPE_CHECKING:
     from depthcast.config import RuntimeConfig
 
-RUNS = Path("runs/ch4_segmenter")
+RUNS = layout.run_dir("ch4_segmenter")
 QUALITY_NAME = "mask_quality.json"
 
 

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from depthcast import layout
 from depthcast.config import Ch5Config, Ch5VariantConfig, Params
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, split_index
 from depthcast.data.odometry_frames import OdometryFrames, odometry_index
@@ -41,7 +42,7 @@ from depthcast.models.encoders import read_state_dict
 from depthcast.models.registry import DepthModel
 from depthcast.training import WEIGHTS_NAME, fit
 
-RUNS = Path("runs/ch5")
+RUNS = layout.run_dir("ch5")
 MODEL_INFO = "model.json"        # which variant a run dir holds (read by the loader)
 #: tab:pose's trained rows: the forecaster, and a pose network that sees both frames of each step
 POSE_MODELS = ("ours", "monodepth2")

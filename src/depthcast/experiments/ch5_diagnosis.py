@@ -27,11 +27,12 @@ from depthcast.config import Params
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import KittiFrames, sequence_name
 from depthcast.errors import UserError
-from depthcast.evaluation.depth import RESULTS, evaluate, read_test_split
+from depthcast.evaluation.depth import evaluate, read_test_split
 from depthcast.evaluation.kitti_gt import Drives
 from depthcast.experiments.ch5 import RUNS, build_model, load_forecaster, variant_config
 from depthcast.geometry import pose_vec_to_matrix
 from depthcast.io import atomic_write_json
+from depthcast.layout import RESULTS, result_dir
 from depthcast.models.registry import DepthModel
 from depthcast.training import WEIGHTS_NAME
 
@@ -97,5 +98,5 @@ def diagnose(params: Params, name: str, run_dir: Path | None = None, results: Pa
                     results=results)
     out = forecast_pose_errors(params, name, run_dir)
     out["abs_rel"] = {"still_context": still["all"]["abs_rel"], "scored_at_t": at_t["all"]["abs_rel"]}
-    atomic_write_json(Path(results) / "ch5" / "diagnosis" / f"{name}.json", out)
+    atomic_write_json(result_dir("ch5", "diagnosis", results) / f"{name}.json", out)
     return out

@@ -18,16 +18,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from depthcast.config import Params
-from depthcast.evaluation.depth import RESULTS, as_forecast, evaluate
+from depthcast.evaluation.depth import as_forecast, evaluate
+from depthcast.layout import REFERENCE_RUNS, RESULTS, run_dir
 from depthcast.models.registry import load_depth_model
 
 #: tab:depth-accuracy's horizons in frames at 10 Hz, by the suffix of the result names
 HORIZONS: dict[str, int] = {"500ms": 5, "1s": 10}
 #: reference name -> (registry family, the run directory its loader reads)
 REFERENCES: dict[str, tuple[str, Path]] = {
-    "copy_last": ("copy_last_scan", Path("runs/references")),
-    "train_mean": ("train_mean", Path("runs/references")),
-    "depth_t": ("monodepth2", Path("runs/ch4/monodepth2")),
+    "copy_last": ("copy_last_scan", REFERENCE_RUNS),
+    "train_mean": ("train_mean", REFERENCE_RUNS),
+    "depth_t": ("monodepth2", run_dir("ch4", "monodepth2")),
 }
 
 

@@ -22,6 +22,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from depthcast import layout
 from depthcast.config import SINGLE_FRAME, Ch6Config, Ch6VariantConfig, Params
 from depthcast.data.kitti_frames import TRAIN_SPLIT, KittiFrames, split_index
 from depthcast.data.sequences import SnippetAugment, SnippetDataset, SnippetSpec, ch6
@@ -32,7 +33,7 @@ from depthcast.io import atomic_write_json
 from depthcast.losses.reprojection import ObjectiveOptions
 from depthcast.training import WEIGHTS_NAME, fit
 
-RUNS = Path("runs/ch6")
+RUNS = layout.run_dir("ch6")
 MODEL_INFO = "model.json"        # which variant a run dir holds (read by the loader)
 
 

@@ -32,6 +32,7 @@ from depthcast.data.sequences import SnippetDataset, SnippetSpec, context_offset
 from depthcast.depthkit.stdepth import STDepthFormer, predict_states, stdepth_predictor
 from depthcast.experiments.ch6 import MODEL_INFO, RUNS, Ch6Error, build_model
 from depthcast.io import atomic_write_json
+from depthcast.layout import METRICS, PER_IMAGE, RESULTS, SAMPLES, evaluation_paths, result_dir
 from depthcast.models.registry import DepthModel
 from depthcast.models.stdepthformer import VariationalStatePredictor
 from depthcast.training import WEIGHTS_NAME
@@ -106,20 +107,20 @@ def _evaluate_into(model: DepthModel, params: Params, variant: str, state: str, 
     """:func:`depthcast.evaluation.depth.evaluate` of one state, its files moved to the chapter's
     layout ``results/ch6/<kind>/<variant>/<state>.*`` (``evaluate`` names files flat: it writes into
     a staging folder, then the metrics file moves last, so its presence still means "complete")."""
-    from depthcast.evaluation.depth import evaluate, output_paths
+    from depthcast.evaluation.depth import evaluate
 
-    staging = results / "ch6" / f".staging-{variant}"
+    staging = result_dir("ch6", root=results) / f".staging-{variant}"
     result = evaluate(model, params, chapter="ch6", name=state, results=staging)
-    written = output_paths("ch6", state, staging)
-    for kind in ("per_image", "samples", "metrics"):
-        final = results / "ch6" / kind / variant / written[kind].name
+    written = evaluation_paths("ch6", state, staging)
+    for kind in (PER_IMAGE, SAMPLES, METRICS):
+        final = result_dir("ch6", kind, results) / variant / written[kind].name
         final.parent.mkdir(parents=True, exist_ok=True)
         written[kind].replace(final)
     shutil.rmtree(staging)
     return result
 
 
-def evaluate_variant(params: Params, name: str, run_dir: Path | None = None, results: Path = Path("results")
+def evaluate_variant(params: Params, name: str, run_dir: Path | None = None, results: Path = RESULTS
                      ) -> dict[int, dict]:
     """Score every ``scored`` target of variant ``name``; E2 also measures its samples' spread, E3
     its scale (the median-scaled evaluation's per-image factors)."""
@@ -133,12 +134,12 @@ def evaluate_variant(params: Params, name: str, run_dir: Path | None = None, res
     if 0 in variant.scored and later:   # the present depth reused as the forecast of each later frame
         for n in later:
             _evaluate_into(depth_model(cache, variant, 0, scored_at=n), params, name, f"t0_as_t{n}", results)
-        atomic_write_json(results / "ch6" / "metrics" / name / "horizon.json", state_change(cache, later))
+        atomic_write_json(result_dir("ch6", METRICS, results) / name / "horizon.json", state_change(cache, later))
     if variant.stereo and 0 in variant.scored:   # the stereo model's scale against the GT: what median scaling would do
         _evaluate_into(dataclasses.replace(depth_model(cache, variant, 0), median_scaling=True), params, name,
                        "t0_median_scaled", results)
     if variant.state_predictor == "vae":
-        atomic_write_json(results / "ch6" / "metrics" / name / "vae_spread.json",
+        atomic_write_json(result_dir("ch6", METRICS, results) / name / "vae_spread.json",
                           vae_spread(model, params, max(variant.scored)))
     return out
 

@@ -29,13 +29,14 @@ from depthcast.evaluation.depth import aggregate, per_image_csv
 from depthcast.evaluation.generalisation import CityscapesSet, KittiIntrinsicsSet, RobotCarSet, ShiftedSet, score_set
 from depthcast.experiments.ch6_evaluation import StateCache, depth_model, evaluation_min_depth, load_model
 from depthcast.io import atomic_write_json, atomic_write_text
+from depthcast.layout import METRICS, PER_IMAGE, RESULTS, result_dir, run_dir
 from depthcast.metrics.depth import EvalProtocol
 from depthcast.models.manydepth import ManyDepthModel, ManyDepthOptions
 from depthcast.models.registry import DepthModel
 from depthcast.training import WEIGHTS_NAME
 
 COST_VOLUME = "manydepth"
-COST_VOLUME_RUN = Path("runs/ch4/manydepth")   # chapter 4's ManyDepth-style model (train_ch4_instance@manydepth)
+COST_VOLUME_RUN = run_dir("ch4", "manydepth")   # chapter 4's ManyDepth-style model (train_ch4_instance@manydepth)
 CONSTANT = "constant"
 
 
@@ -85,7 +86,7 @@ def shifted_sets(params: Params, history: int) -> list[ShiftedSet]:
             *(RobotCarSet(params.data.root("robotcar"), w, cfg.robotcar_intrinsics, history) for w in cfg.weather)]
 
 
-def run(params: Params, results: Path = Path("results"), progress: bool = True) -> dict[str, dict]:
+def run(params: Params, results: Path = RESULTS, progress: bool = True) -> dict[str, dict]:
     """Score every model on every set; returns ``{model: {set: metrics of all points}}``."""
     from depthcast.training.distributed import choose_device
 
@@ -102,11 +103,11 @@ def run(params: Params, results: Path = Path("results"), progress: bool = True) 
             rows = {}
             for shifted in sets:
                 scores = score_set(model, shifted, protocol, h, w, device, params.eval.batch_size, bar.update)
-                atomic_write_text(results / "ch6" / "per_image" / GENERALISATION / name / f"{shifted.name}.csv",
+                atomic_write_text(result_dir("ch6", PER_IMAGE, results) / GENERALISATION / name / f"{shifted.name}.csv",
                                   per_image_csv(scores))
                 rows[shifted.name] = {"all": aggregate(scores, masks=False)["all"], "n_images": len(scores),
                                       "crop": shifted.crop}
-            atomic_write_json(results / "ch6" / "metrics" / GENERALISATION / f"{name}.json", {
+            atomic_write_json(result_dir("ch6", METRICS, results) / GENERALISATION / f"{name}.json", {
                 "sets": rows, "_meta": {"model": name, "family": model.family, "input_offsets": list(model.input_offsets),
                                         "history": history, "gt": params.eval.gt,
                                         "median_scaling": protocol.median_scaling and model.median_scaling}})

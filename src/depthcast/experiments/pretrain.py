@@ -16,12 +16,13 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from depthcast import layout
 from depthcast.config import Params
 from depthcast.data.formats import cifar10
 from depthcast.models.encoders import INPUT_MEAN, INPUT_STD
 from depthcast.training import fit
 
-RUNS = Path("runs/pretrain")
+RUNS = layout.run_dir("pretrain")
 
 
 class Crops(Dataset):

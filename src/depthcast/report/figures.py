@@ -6,7 +6,8 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt  # no backend forced: inline in notebooks, Agg when headless
 
-from depthcast.report.tables import RESULTS, label_to_name
+from depthcast.layout import RESULTS
+from depthcast.report.tables import label_to_name
 
 STYLE = {
     "figure.dpi": 100,

@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 
 from depthcast.errors import UserError
-from depthcast.report.tables import RESULTS
+from depthcast.layout import RESULTS
 
 KERNEL = "depthcast"  # registered inside the venv by `python -m depthcast kernel` (make venv)
 NOTEBOOKS = Path("notebooks")

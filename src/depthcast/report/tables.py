@@ -6,7 +6,9 @@ from pathlib import Path
 
 import pandas as pd
 
-RESULTS = Path("results")
+from depthcast.io import atomic_write_text, write_csv
+from depthcast.layout import RESULTS
+
 REFERENCE = Path("data/reference")
 SOURCE = "source"  # the column saying where a row comes from
 MEASURED = "measured here"
@@ -60,19 +62,20 @@ def latex_text(text: str) -> str:
 
 def write_table(df: pd.DataFrame, chapter: str, label: str, caption: str = "",
                 root: Path = RESULTS, float_format: str = "{:.4g}") -> dict[str, Path]:
-    """Write ``results/<chapter>/tables/<label>.{csv,md,tex}``; returns the paths."""
+    """Write ``results/<chapter>/tables/<label>.{csv,md,tex}``; returns the paths. The CSV holds the
+    values (round-trip exact, ``depthcast.io.write_csv``); Markdown and LaTeX show them by ``float_format``."""
     out = root / chapter / "tables"
     out.mkdir(parents=True, exist_ok=True)
     stem = out / label_to_name(label)
     paths = {"csv": stem.with_suffix(".csv"), "md": stem.with_suffix(".md"), "tex": stem.with_suffix(".tex")}
-    df.to_csv(paths["csv"], index=False)
+    write_csv(paths["csv"], df)
     shown = df.apply(lambda col: col.map(lambda v: float_format.format(v) if isinstance(v, float) else v))
     # a bare "|" (as in |d - d̂|) would end a Markdown cell
     md_cells = shown.apply(lambda col: col.map(lambda v: v.replace("|", "\\|") if isinstance(v, str) else v))
     md = md_cells.to_markdown(index=False)
-    paths["md"].write_text((f"**{label}** — {caption}\n\n" if caption else "") + md + "\n")
+    atomic_write_text(paths["md"], (f"**{label}** — {caption}\n\n" if caption else "") + md + "\n")
     tex_cells = shown.apply(lambda col: col.map(lambda v: latex_text(v) if isinstance(v, str) else v))
     tex_cells.columns = [latex_text(str(c)) for c in shown.columns]
     tex = tex_cells.to_latex(index=False, escape=False, caption=latex_text(caption) or None, label=label)
-    paths["tex"].write_text(tex)
+    atomic_write_text(paths["tex"], tex)
     return paths

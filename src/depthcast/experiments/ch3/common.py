@@ -32,45 +32,38 @@ from torch import nn
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from depthcast import layout
 from depthcast.config import Ch3Config, Params, RuntimeConfig, TrainConfig
 from depthcast.data.formats.cityscapes import IGNORE, NUM_TRAIN_CLASSES, CityscapesReader
 from depthcast.errors import UserError
-from depthcast.io import atomic_write, atomic_write_json, atomic_write_text
+from depthcast.io import atomic_write_json
 from depthcast.losses.acontrario import (PAIRINGS, Lambdas, acontrario_conditions, discriminator_loss,
                                          generator_adversarial_loss, judged_real)
 from depthcast.models.pix2pix import DOut, feature_matching_loss
 from depthcast.training import choose_device
 from depthcast.training.adversarial import fit_alternating, linear_decay
 
-RUNS = Path("runs/ch3")
-RESULTS = Path("results/ch3")
+CHAPTER = "ch3"
+RUNS = layout.run_dir(CHAPTER)
+RESULTS = layout.result_dir(CHAPTER)
 EVAL_BATCH = 16
 EVAL_SEED = 12345  # the a contrario pairing of the evaluation sets (the same for every model)
 
 
 def per_image_path(name: str) -> Path:
-    return RESULTS / "per_image" / f"{name}.csv"
+    return layout.per_image_path(CHAPTER, name)
 
 
 def per_seed_path(name: str) -> Path:
-    return RESULTS / "per_seed" / f"{name}.csv"
+    return layout.per_seed_path(CHAPTER, name)
 
 
 def metrics_path(name: str) -> Path:
-    return RESULTS / "metrics" / f"{name}.json"
+    return layout.metrics_path(CHAPTER, name)
 
 
 def samples_path(name: str) -> Path:
-    return RESULTS / "samples" / f"{name}.npz"
-
-
-def write_csv(path: Path, rows: list[dict]) -> Path:
-    if not rows:
-        raise ValueError(f"{path}: no rows to write")
-    cols = list(rows[0])
-    lines = [",".join(cols)] + [",".join(repr(float(r[c])) if isinstance(r[c], (float, np.floating)) else str(r[c])
-                                         for c in cols) for r in rows]
-    return atomic_write_text(path, "\n".join(lines) + "\n")
+    return layout.samples_path(CHAPTER, name)
 
 
 def write_json(path: Path, data: Any) -> Path:
@@ -83,12 +76,6 @@ def _jsonable(v):
     if isinstance(v, np.ndarray):
         return v.tolist()
     raise TypeError(f"not JSON serialisable: {type(v).__name__}")
-
-
-def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> Path:
-    from depthcast.experiments.ch3_adapter import write_npz as _write
-
-    return atomic_write(path, lambda f: _write(f, arrays))
 
 
 # ------------------------------------------------------------------------------------------ data

@@ -22,6 +22,7 @@ import torch
 from depthcast.config import Params
 from depthcast.data.formats.nyu_v2 import read_nyu_labeled, read_nyu_splits
 from depthcast.errors import UserError
+from depthcast.io import write_csv, write_npz
 from depthcast.losses.acontrario import lambdas
 from depthcast.metrics.gan import fit_bins, ndb, nyu_depth_errors, patches
 from depthcast.models.gan import to_gan
@@ -29,7 +30,7 @@ from depthcast.models.pix2pix import ConditionalPatchD, depth_resnet_generator
 from depthcast.training import choose_device, seed_everything
 
 from .common import (RUNS, Objective, PairedCGAN, PairedDataset, batched, metrics_path, per_image_path, per_seed_path,
-                     resize, samples_path, to_tensor, train_cgan, write_csv, write_json, write_npz)
+                     resize, samples_path, to_tensor, train_cgan, write_json)
 
 MODELS = {"depth_pix2pix": "baseline", "depth_pix2pix_acontrario": "strategy1"}
 N_SAMPLES = 4

@@ -18,6 +18,7 @@ import numpy as np
 
 from depthcast.config import Params
 from depthcast.data.formats.cityscapes import NUM_TRAIN_CLASSES
+from depthcast.io import write_npz
 from depthcast.losses.acontrario import lambdas
 from depthcast.models.gan import ResnetGenerator, to_gan
 from depthcast.models.pix2pix import MultiscalePatchD, count_parameters
@@ -25,7 +26,7 @@ from depthcast.models.spade import FpseDiscriminator, SpadeGenerator
 from depthcast.training import choose_device, seed_everything
 
 from .common import (RUNS, Objective, PairedCGAN, PairedDataset, load_cityscapes, metrics_path, one_hot,
-                     samples_path, to_uint8, train_cgan, write_json, write_npz)
+                     samples_path, to_uint8, train_cgan, write_json)
 from .segmenter import Scorer, generate_images
 
 LOSSES = {"pix2pixhd": "lsgan", "spade": "hinge", "cc_fpse": "hinge"}

@@ -14,6 +14,7 @@ import torch
 
 from depthcast.config import Params
 from depthcast.data.formats.cityscapes import NUM_TRAIN_CLASSES
+from depthcast.io import write_csv, write_npz
 from depthcast.losses.acontrario import lambdas
 from depthcast.metrics.segmentation import confusion_matrix, scores
 from depthcast.models.gan import to_gan
@@ -21,7 +22,7 @@ from depthcast.models.pix2pix import ConditionalPatchD, UnetGenerator
 from depthcast.training import choose_device, seed_everything
 
 from .common import (RUNS, Objective, PairedCGAN, PairedDataset, batched, load_cityscapes, metrics_path, one_hot,
-                     per_image_path, samples_path, train_cgan, write_csv, write_json, write_npz)
+                     per_image_path, samples_path, train_cgan, write_json)
 
 MODELS = {"baseline": "image2label_baseline", "strategy1": "image2label_acontrario"}
 N_SAMPLES = 4

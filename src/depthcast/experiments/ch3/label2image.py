@@ -22,6 +22,7 @@ import numpy as np
 
 from depthcast.config import Params
 from depthcast.data.formats.cityscapes import NUM_TRAIN_CLASSES
+from depthcast.io import write_csv, write_npz
 from depthcast.losses.acontrario import lambdas
 from depthcast.models.gan import to_gan
 from depthcast.models.pix2pix import ConditionalPatchD, UnetGenerator
@@ -30,7 +31,7 @@ from depthcast.training import choose_device, seed_everything
 from .common import (RUNS, Objective, PairedCGAN, PairedDataset, decision_summary, separation,
                      fixed_acontrario, histogram, load_cityscapes, metrics_path, one_hot,
                      optimal_discriminator, pairing_scores, per_image_path, samples_path, to_uint8, train_cgan,
-                     write_csv, write_json, write_npz)
+                     write_json)
 from .segmenter import Scorer, generate_images
 
 BASELINE, ACONTRARIO = "baseline", "strategy1"

@@ -22,6 +22,7 @@ from torch.utils.data import Dataset
 
 from depthcast.config import Params
 from depthcast.data.formats.cifar10 import NUM_CLASSES, read_cifar10
+from depthcast.io import write_csv, write_npz
 from depthcast.losses.acontrario import PAIRINGS, acontrario_labels, discriminator_loss, generator_adversarial_loss, lambdas
 from depthcast.metrics.gan import frechet_distance, kernel_distance, split_inception_score
 from depthcast.models.biggan import BigGanGenerator, Classifier, ProjectionDiscriminator
@@ -30,7 +31,7 @@ from depthcast.training import WEIGHTS_NAME, choose_device, fit, seed_everything
 from depthcast.training.adversarial import fit_alternating
 
 from .common import (EVAL_SEED, RUNS, adam_pair, batched, fresh_run_dir, load_weights, metrics_path, per_image_path, samples_path,
-                     to_tensor, to_uint8, write_csv, write_json, write_npz)
+                     to_tensor, to_uint8, write_json)
 
 CLS_DIR = RUNS / "classifier"
 MODELS = {"baseline": "single_label_baseline", "strategy1": "single_label_acontrario"}
