@@ -373,6 +373,7 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model train_mean --family train_mean
       --run-dir runs/references
     deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -416,6 +417,7 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model train_mean_scaled --family train_mean_scaled
       --run-dir runs/references
     deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -536,6 +538,7 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model monodepth2 --family monodepth2
       --run-dir runs/ch4/monodepth2
     deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -633,6 +636,7 @@ stages:
     do:
       cmd: python -m depthcast train ch4_instance ${key}
       deps:
+        - src/depthcast/data/formats/cityscapes.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
@@ -696,6 +700,7 @@ stages:
         python -m depthcast evaluate --chapter ch4 --model ${key} --family ch4_instance
         --run-dir runs/ch4/${key}
       deps:
+        - src/depthcast/data/formats/cityscapes.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
@@ -759,6 +764,7 @@ stages:
       python -m depthcast evaluate --chapter ch4 --model A7 --family ch4_instance
       --run-dir runs/ch4/ours
     deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -823,6 +829,7 @@ stages:
       cmd: python -m depthcast ch4-object-poses ${item}
       deps:
         - src/depthcast/claims
+        - src/depthcast/data/formats/cityscapes.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
@@ -889,6 +896,7 @@ stages:
       cmd: python -m depthcast ch4-diagnose ${item}
       deps:
         - src/depthcast/claims
+        - src/depthcast/data/formats/cityscapes.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
@@ -978,6 +986,7 @@ stages:
     deps:
       - notebooks/ch4.py
       - src/depthcast/claims
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -1133,6 +1142,7 @@ stages:
         python -m depthcast evaluate --chapter ch5 --model ${key} --family ch5_forecaster
         --run-dir runs/ch5/${key}
       deps:
+        - src/depthcast/data/formats/cityscapes.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py
@@ -1215,6 +1225,7 @@ stages:
   evaluate_ch5_references:
     cmd: python -m depthcast ch5-references
     deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -1437,6 +1448,7 @@ stages:
   diagnose_ch5:
     cmd: python -m depthcast ch5-diagnose ours_500ms forecast_monodepth2_500ms
     deps:
+      - src/depthcast/data/formats/cityscapes.py
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
       - src/depthcast/data/formats/kitti_raw.py
@@ -1720,6 +1732,7 @@ stages:
     do:
       cmd: python -m depthcast ch6-evaluate ${key}
       deps:
+        - src/depthcast/data/formats/cityscapes.py
         - src/depthcast/data/formats/common.py
         - src/depthcast/data/formats/kitti_odometry.py
         - src/depthcast/data/formats/kitti_raw.py

@@ -470,7 +470,16 @@ def test_improved_gt_is_scored_when_asked(smoke_root, tmp_path):
         assert n == valid_mask(dense).sum() > _valid_gt(_lidar(smoke_root, folder, frame, cam)).size
 
 
-def test_the_instance_id_encoding_is_the_training_side_s():
-    from depthcast.depthkit.instances import INSTANCE_ID_BASE
+def test_the_instance_id_encoding_has_one_home_the_format_that_defines_it():
+    """Evaluation, training and the renderer's maps share Cityscapes' instanceIds base (one constant)."""
+    import numpy as np
 
-    assert ev.INSTANCE_ID_BASE == INSTANCE_ID_BASE
+    from depthcast.data.formats import cityscapes
+    from depthcast.depthkit import instances
+
+    assert ev.INSTANCE_ID_BASE is instances.INSTANCE_ID_BASE is cityscapes.INSTANCE_ID_BASE == 1000
+    car = cityscapes.LABEL_BY_ID[26]   # car: a class with instances
+    train_id = np.full((1, 2), car.train_id, np.uint8)
+    ids = cityscapes.encode_instance_ids(train_id, np.array([[3, -1]]))
+    assert ids.tolist() == [[26 * 1000 + 3, 26]]
+    assert ev.movable_mask(ids).tolist() == [[True, False]]   # an instance pixel, and the class's own id

@@ -53,7 +53,6 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import Dataset
-from torchvision.transforms.v2 import functional as TF
 
 from depthcast.errors import UserError
 
@@ -586,6 +585,9 @@ class SnippetAugment:
         """Colour-jitter float images (..., 3, H, W) in [0, 1] with ``params`` (identity if not params.jitter)."""
         if not params.jitter:
             return images.clone()
+        # imported here: torchvision costs ~1.6 s at import, and most readers of this module never jitter
+        from torchvision.transforms.v2 import functional as TF
+
         ops = {
             0: (TF.adjust_brightness, params.brightness),
             1: (TF.adjust_contrast, params.contrast),

@@ -12,11 +12,11 @@ from collections.abc import Callable, Sequence
 
 import torch
 
+from depthcast.data.formats.cityscapes import INSTANCE_ID_BASE   # labelId * 1000 + track id
 from depthcast.depthkit.common import Batch
 from depthcast.errors import UserError
 from depthcast.models.instance_depth import mask_boxes
 
-INSTANCE_ID_BASE = 1000                 # Cityscapes instanceIds: labelId * 1000 + track id
 
 
 @dataclasses.dataclass

@@ -77,6 +77,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from depthcast.data.formats import kitti_raw, synth_gt
+from depthcast.data.formats.cityscapes import INSTANCE_ID_BASE   # synth_gt maps are Cityscapes instanceIds
 from depthcast.data.formats.common import DatasetFormatError
 from depthcast.data.kitti_frames import resize_image
 from depthcast.errors import UserError
@@ -98,8 +99,6 @@ CLASS_SUBSETS = ("static_class", "dynamic_class")        # every instance of a m
 #: (static, dynamic, per-category mean, static share) keys of each definition of dynamic points
 DEFINITIONS = (("static", "dynamic", "per_category_mean", "static_share"),
                ("static_class", "dynamic_class", "per_category_mean_class", "static_class_share"))
-# synth_gt instance ids are labelId * 1000 + track on instance classes, the labelId elsewhere
-INSTANCE_ID_BASE = 1000
 NO_MASKS_NOTE = ("static/dynamic/per-category: the test drives have no synth_gt dynamic masks (real KITTI), "
                  "reported as null")
 NO_SEMANTIC = 255  # semantic map of a sample without synth_gt (Cityscapes' ignore id)

@@ -20,7 +20,8 @@ from tqdm import tqdm
 from depthcast.data.formats import synth_gt
 from depthcast.data.formats.kitti_raw import SplitEntry
 from depthcast.data.kitti_frames import sequence_name
-from depthcast.depthkit.instances import INSTANCE_ID_BASE, Instances, instances_from_ids
+from depthcast.data.formats.cityscapes import INSTANCE_ID_BASE
+from depthcast.depthkit.instances import Instances, instances_from_ids
 from depthcast.errors import UserError
 from depthcast.evaluation.depth import Drives, read_test_split
 from depthcast.experiments import ch4_instance as ci

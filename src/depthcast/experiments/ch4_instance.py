@@ -45,7 +45,7 @@ from depthcast.data.sequences import CH4, SnippetAugment, SnippetDataset
 from depthcast.depthkit import instance as _instance_losses  # noqa: F401  (registers ours' and Insta-DM's losses)
 from depthcast.depthkit import manydepth as _manydepth_family  # noqa: F401  (registers ManyDepth's loss, predictor)
 from depthcast.depthkit.common import FamilyLoss, Objective, family_loss
-from depthcast.depthkit.instances import INSTANCE_ID_BASE, BatchInstances, Instances, instances_from_ids
+from depthcast.depthkit.instances import BatchInstances, Instances, instances_from_ids
 from depthcast.depthkit.validation import TrainValidation, family_predictor
 from depthcast.errors import UserError
 from depthcast.io import atomic_write_json
@@ -56,7 +56,7 @@ from depthcast.models.manydepth import ManyDepthModel, ManyDepthOptions
 from depthcast.models.registry import DepthModel
 from depthcast.training import RAW_WEIGHTS_NAME, WEIGHTS_NAME, fit
 
-__all__ = ["INSTANCE_ID_BASE", "OURS_VARIANT", "ConfigurationError", "InstanceKittiFrames", "Instances",
+__all__ = ["OURS_VARIANT", "ConfigurationError", "InstanceKittiFrames", "Instances",
            "build_model", "instances_from_ids", "load_trained", "make_loss", "ours_options", "train", "training_set",
            "variant"]
 

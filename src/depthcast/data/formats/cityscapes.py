@@ -37,6 +37,9 @@ from depthcast.data.formats.common import DatasetFormatError, read_png, require_
 from depthcast.io import atomic_write_json
 
 IGNORE = 255  # trainId of every class not used for training or evaluation
+# instanceIds: labelId * INSTANCE_ID_BASE + k on instance k of a class with instances, labelId elsewhere;
+# the synthetic drives' synth_gt instance maps use the same encoding (k = the track id)
+INSTANCE_ID_BASE = 1000
 
 
 class Label(NamedTuple):
@@ -148,7 +151,7 @@ def label_ids_to_color(label_ids: np.ndarray) -> np.ndarray:
 def instance_label_ids(instance_ids: np.ndarray) -> np.ndarray:
     """Label id of each pixel of an instanceIds image (id // 1000 for instances, else id)."""
     inst = np.asarray(instance_ids).astype(np.int64)
-    return np.where(inst >= 1000, inst // 1000, inst)
+    return np.where(inst >= INSTANCE_ID_BASE, inst // INSTANCE_ID_BASE, inst)
 
 
 def encode_instance_ids(train_ids: np.ndarray, instance_index: np.ndarray) -> np.ndarray:
@@ -162,10 +165,10 @@ def encode_instance_ids(train_ids: np.ndarray, instance_index: np.ndarray) -> np
     k = np.asarray(instance_index).astype(np.int64)
     if k.shape != label_ids.shape:
         raise ValueError(f"instance_index shape {k.shape} != train_ids shape {label_ids.shape}")
-    if k.max(initial=-1) > 999:
-        raise ValueError("at most 1000 instances per class")
+    if k.max(initial=-1) >= INSTANCE_ID_BASE:
+        raise ValueError(f"at most {INSTANCE_ID_BASE} instances per class")
     use = _HAS_INSTANCES[label_ids] & (k >= 0)
-    return np.where(use, label_ids * 1000 + np.maximum(k, 0), label_ids).astype(np.uint16)
+    return np.where(use, label_ids * INSTANCE_ID_BASE + np.maximum(k, 0), label_ids).astype(np.uint16)
 
 
 def make_camera(fx: float, fy: float, u0: float, v0: float, baseline: float, *, x: float = 0.0,
@@ -234,11 +237,11 @@ def _polygons(label_ids: np.ndarray, instance_ids: np.ndarray) -> dict:
     objects = []
     for value in np.unique(instance_ids):
         value = int(value)
-        lab = LABEL_BY_ID.get(value // 1000 if value >= 1000 else value)
+        lab = LABEL_BY_ID.get(value // INSTANCE_ID_BASE if value >= INSTANCE_ID_BASE else value)
         if lab is None or lab.id == 0:
             continue
         name = lab.name
-        if lab.has_instances and value < 1000:
+        if lab.has_instances and value < INSTANCE_ID_BASE:
             name += "group"  # instance-class region not split into instances, as in the real data
         mask = (instance_ids == value).astype(np.uint8)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
