@@ -238,6 +238,7 @@ stages:
       - results/ch4/per_image/A4.csv
       - results/ch4/per_image/A5.csv
       - results/ch4/per_image/A6.csv
+      - results/ch4/per_image/replicates   # the arms' other seeds (ch4.replicates)
       # chapter 5 (C5.1-C5.5)
       - results/ch5/per_image/ours_500ms.csv
       - results/ch5/per_image/ours_1s.csv
@@ -756,6 +757,130 @@ stages:
       - results/ch4/samples/A7.npz:
           cache: false
 
+  # ch4.replicates: the arms of the paired chapter-4 claims trained again under other seeds (the
+  # main runs above are the top-level seed), so that the ledger pairs arms seed by seed and its
+  # intervals hold training noise. Results under results/ch4/{metrics,per_image}/replicates/ (the
+  # ledger reads the folder); their samples are cached, not committed.
+  train_ch4_replicate:
+    matrix:
+      variant: ${ch4.replicates.variants}
+      seed: ${ch4.replicates.seeds}
+    cmd: python -m depthcast train ch4_instance ${item.variant} --seed ${item.seed} --run-dir runs/ch4/seeds/${item.variant}_seed${item.seed}
+    deps:
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/instance.py
+      - src/depthcast/depthkit/instances.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/experiments/ch4_instance.py
+      - src/depthcast/experiments/ch4_masks.py
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/models/insta_dm.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
+      # the baseline's trained encoders: every study model's starting point (cpu / smoke presets)
+      - runs/ch4/monodepth2/depth_encoder.safetensors
+      - runs/ch4/monodepth2/pose_encoder.safetensors
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch4.loss
+      - ch4.precision
+      - ch4.threads
+      - ch4.augment
+      - ch4.instance
+      - ch4.variants.${item.variant}
+    outs:
+      - runs/ch4/seeds/${item.variant}_seed${item.seed}:
+          persist: true
+
+  evaluate_ch4_replicate:
+    matrix:
+      variant: ${ch4.replicates.variants}
+      seed: ${ch4.replicates.seeds}
+    cmd: >-
+      python -m depthcast evaluate --chapter ch4 --model replicates/${item.variant}_seed${item.seed} --family ch4_instance
+      --run-dir runs/ch4/seeds/${item.variant}_seed${item.seed}
+    deps:
+      - src/depthcast/data/formats/common.py
+      - src/depthcast/data/formats/kitti_odometry.py
+      - src/depthcast/data/formats/kitti_raw.py
+      - src/depthcast/data/formats/synth_gt.py
+      - src/depthcast/data/kitti_frames.py
+      - src/depthcast/data/sequences.py
+      - src/depthcast/depthkit/common.py
+      - src/depthcast/depthkit/instance.py
+      - src/depthcast/depthkit/instances.py
+      - src/depthcast/depthkit/manydepth.py
+      - src/depthcast/depthkit/validation.py
+      - src/depthcast/evaluation/depth.py
+      - src/depthcast/evaluation/kitti_gt.py
+      - src/depthcast/experiments/ch4_instance.py
+      - src/depthcast/experiments/ch4_masks.py
+      - src/depthcast/experiments/ch4_segmenter.py
+      - src/depthcast/geometry
+      - src/depthcast/io.py
+      - src/depthcast/losses/photometric.py
+      - src/depthcast/losses/reprojection.py
+      - src/depthcast/metrics/depth.py
+      - src/depthcast/models/depth_decoder.py
+      - src/depthcast/models/encoders.py
+      - src/depthcast/models/fpn.py
+      - src/depthcast/models/insta_dm.py
+      - src/depthcast/models/instance_depth.py
+      - src/depthcast/models/instance_pose.py
+      - src/depthcast/models/instance_segmenter.py
+      - src/depthcast/models/manydepth.py
+      - src/depthcast/models/pose.py
+      - src/depthcast/models/registry.py
+      - src/depthcast/training/__init__.py
+      - src/depthcast/training/checkpoint.py
+      - src/depthcast/training/curves.py
+      - src/depthcast/training/distributed.py
+      - src/depthcast/training/loop.py
+      - data/synth/kitti
+      - runs/ch4/seeds/${item.variant}_seed${item.seed}
+    params:
+      - data.kitti_root
+      - data.height
+      - data.width
+      - eval
+      - ch4.instance
+      - ch4.variants.${item.variant}
+    metrics:
+      - results/ch4/metrics/replicates/${item.variant}_seed${item.seed}.json:
+          cache: false
+    outs:
+      - results/ch4/per_image/replicates/${item.variant}_seed${item.seed}.csv:
+          cache: false
+      - results/ch4/samples/replicates/${item.variant}_seed${item.seed}.npz
+
   # the instance poses against the renderer's true object motion (and against predicting none)
   object_poses_ch4:
     foreach: ${ch4.object_pose_variants}
@@ -959,6 +1084,16 @@ stages:
       - results/ch4/metrics/A6.json
       - results/ch4/metrics/A7.json
       - results/ch4/intervals.csv
+      # tab:ch4_seeds: the arms' runs under every seed (ch4.replicates)
+      - results/ch4/per_image/A1.csv
+      - results/ch4/per_image/A2.csv
+      - results/ch4/per_image/A3.csv
+      - results/ch4/per_image/A4.csv
+      - results/ch4/per_image/A5.csv
+      - results/ch4/per_image/A6.csv
+      - results/ch4/per_image/ours.csv
+      - results/ch4/per_image/manydepth.csv
+      - results/ch4/per_image/replicates
       - results/ch4/samples/monodepth2.npz
       - results/ch4/samples/manydepth.npz
       - results/ch4/samples/insta_dm.npz

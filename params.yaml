@@ -477,6 +477,19 @@ ch4:
   - A6
   - insta_dm
   - A5
+  replicates:
+    variants:
+    - A1
+    - A2
+    - A3
+    - A4
+    - A5
+    - A6
+    - ours
+    - manydepth
+    seeds:
+    - 1
+    - 2
 ch5:
   context: 4
   model:

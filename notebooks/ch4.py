@@ -356,6 +356,60 @@ table(pd.DataFrame(paired), "tab:ch4_paired",
       "movable class (parked ones included) and the rest. Verdicts: results/claims.json.")
 
 # %% [markdown]
+# ## tab:ch4_seeds — how much one training run moves
+#
+# The study's models are single 150-step runs, and reruns move them by several hundredths. The
+# arms of the paired claims (params `ch4.replicates`) are trained again under other seeds (stages
+# `train_ch4_replicate`, `evaluate_ch4_replicate`: `ch4/per_image/replicates/`), and the ledger
+# pairs two arms seed by seed, its interval resampling seeds as well as test images
+# (`claims/evidence.paired_improvement_over_seeds`). Here: each arm's AbsRel per seed, and the
+# spread between seeds beside the differences between arms that the claims test.
+
+# %%
+REPLICATE_SEEDS = [params.seed, *params.ch4.replicates.seeds]
+SEED_SUBSETS = {"all": "all points", "dynamic": "moving objects", "dynamic_class": "movable classes"}
+
+
+def seed_scores(name: str) -> dict[int, pd.Series]:
+    """AbsRel per subset of ``name``'s run under each seed it was trained with (the main run's file,
+    then its replicates)."""
+    files = {params.seed: f"{CHAPTER}/per_image/{name}.csv",
+             **{s: f"{CHAPTER}/per_image/replicates/{name}_seed{s}.csv" for s in params.ch4.replicates.seeds}}
+    return {s: pd.read_csv(result(rel)).groupby("subset")["abs_rel"].mean() for s, rel in files.items()}
+
+
+seed_rows, seed_points = [], {}
+for name in params.ch4.replicates.variants:
+    scores = seed_scores(name)
+    seed_points[name] = scores
+    for subset, label in SEED_SUBSETS.items():
+        values = np.array([scores[s][subset] for s in REPLICATE_SEEDS])
+        seed_rows.append({"model": NAMES.get(name, name), "points": label,
+                          **{f"seed {s}": v for s, v in zip(REPLICATE_SEEDS, values)},
+                          "mean": values.mean(), "sd": values.std(ddof=1) if len(values) > 1 else np.nan,
+                          "max − min": np.ptp(values)})
+if seed_rows:
+    table(pd.DataFrame(seed_rows), "tab:ch4_seeds",
+          f"AbsRel of each arm of the paired claims under {len(REPLICATE_SEEDS)} training seeds "
+          f"({', '.join(map(str, REPLICATE_SEEDS))}; seed {params.seed} is the run every other table shows), with "
+          "the mean, the standard deviation and the range over seeds.")
+    fig, axes = plt.subplots(1, len(SEED_SUBSETS), figsize=(4.2 * len(SEED_SUBSETS), 3.4), sharey=False)
+    names = list(seed_points)
+    for ax, (subset, label) in zip(np.atleast_1d(axes), SEED_SUBSETS.items()):
+        for i, name in enumerate(names):
+            values = [seed_points[name][s][subset] for s in REPLICATE_SEEDS]
+            ax.scatter(np.full(len(values), i), values, s=18, color="tab:blue", alpha=0.8, linewidths=0)
+            ax.hlines(np.mean(values), i - 0.3, i + 0.3, color="black", linewidth=1)
+        ax.set_xticks(range(len(names)), [NAMES.get(n, n) for n in names], rotation=45, ha="right")
+        ax.set_title(label)
+        ax.set_ylabel("AbsRel")
+    fig.suptitle("One dot per training seed; the bar is their mean")
+    fig.tight_layout()
+    show(fig, "fig:ch4_seeds")
+else:
+    display(Markdown("One run per arm (`ch4.replicates.seeds` is empty): training noise is not measured."))
+
+# %% [markdown]
 # ## Object motion: the instance poses against the renderer's true motion
 #
 # Self-supervision never sees object motion; the renderer knows it. For every left test image

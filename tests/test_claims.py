@@ -8,14 +8,16 @@ import pandas as pd
 import pytest
 
 from depthcast.claims import REGISTRY, evaluate_all
-from depthcast.claims.bootstrap import bootstrap_mean, paired_bootstrap, unpaired_bootstrap
+from depthcast.claims.bootstrap import bootstrap_mean, bootstrap_seeds_and_items, paired_bootstrap, unpaired_bootstrap
 from depthcast.claims.evidence import (
     all_of,
     equivalent,
     grows_with,
     paired_improvement,
+    paired_improvement_over_seeds,
     rankings_differ,
     seed_improvement,
+    seed_runs,
     share_of_items,
     subset_gap,
 )
@@ -423,3 +425,70 @@ def test_c6_4_has_one_part_per_shifted_set_and_needs_a_learned_inference_model(t
     _write(tmp_path, "ch6/per_image/inference_only/t0.csv", constant + 0.001, subset="all")   # not learned
     result = REGISTRY["C6.4"].evaluate(tmp_path)
     assert result.verdict == "inconclusive" and "has not learned the scene" in result.detail
+
+
+# ---- arms trained under several seeds (ch4.replicates) ------------------------------------------
+def test_seed_and_item_bootstrap_of_a_constant_table_is_degenerate():
+    iv = bootstrap_seeds_and_items(np.full((3, 50), 0.25))
+    assert (iv.effect, iv.low, iv.high, iv.n) == (0.25, 0.25, 0.25, 150)
+
+
+def test_seed_and_item_bootstrap_widens_with_the_spread_between_seeds():
+    # the seeds' differences +0.03, 0, -0.03 on every item: the items alone are exact, so the whole
+    # width comes from resampling seeds. The mean of 3 drawn seeds is -0.03 with probability 1/27
+    # (3.7 %) and -0.02 with 3/27: the 2.5 % quantile is -0.03, the 5 % one -0.02
+    table = np.array([[0.03] * 40, [0.0] * 40, [-0.03] * 40])
+    iv = bootstrap_seeds_and_items(table, n_boot=20_000)
+    assert iv.effect == pytest.approx(0.0)
+    assert (iv.low, iv.high) == pytest.approx((-0.03, 0.03))
+    iv = bootstrap_seeds_and_items(table, n_boot=20_000, confidence=0.9)
+    assert (iv.low, iv.high) == pytest.approx((-0.02, 0.02))
+    one_seed = bootstrap_seeds_and_items(table[:1])
+    assert (one_seed.low, one_seed.high) == pytest.approx((0.03, 0.03))
+
+
+def test_seed_and_item_bootstrap_refuses_a_flat_or_empty_table():
+    for bad in (np.zeros(5), np.zeros((0, 3)), np.array([[0.0, np.nan]])):
+        with pytest.raises(ValueError):
+            bootstrap_seeds_and_items(bad)
+
+
+def test_seed_runs_finds_the_replicates_in_seed_order(tmp_path):
+    for rel in ("ch4/per_image/A6.csv", "ch4/per_image/replicates/A6_seed10.csv",
+                "ch4/per_image/replicates/A6_seed2.csv", "ch4/per_image/replicates/A60_seed1.csv",
+                "ch4/per_image/replicates/A6_seedx.csv"):
+        _write(tmp_path, rel, [0.1])
+    assert seed_runs(tmp_path, "ch4/per_image/A6.csv") == {
+        "main": "ch4/per_image/A6.csv", "seed2": "ch4/per_image/replicates/A6_seed2.csv",
+        "seed10": "ch4/per_image/replicates/A6_seed10.csv"}
+
+
+def test_seeds_decide_a_verdict_one_run_per_arm_would_get_wrong(tmp_path):
+    # the main runs differ by -0.02 on every image (method better, exactly); the replicates by
+    # +0.04 and +0.03 (method worse): paired by seed the mean is worse, and the test says so
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.1, 0.3, 100)
+    for seed, delta in (("", -0.02), ("_seed1", 0.04), ("_seed2", 0.03)):
+        folder = "ch4/per_image" + ("/replicates" if seed else "")
+        _write(tmp_path, f"{folder}/base{seed}.csv", base)
+        _write(tmp_path, f"{folder}/method{seed}.csv", base + delta)
+    single = paired_improvement(tmp_path, "ch4/per_image/base.csv", "ch4/per_image/method.csv", ["abs_rel"], None)
+    assert single.verdict == "reproduced"
+    over = paired_improvement_over_seeds(tmp_path, "ch4/per_image/base.csv", "ch4/per_image/method.csv",
+                                         ["abs_rel"], None)
+    assert over.effect == pytest.approx(-(-0.02 + 0.04 + 0.03) / 3)
+    assert "3 seeds x 100 items" in over.detail and "seed1 -0.04" in over.detail
+    assert len(over.files) == 6
+    # resampling seeds keeps the main seed's sign in reach: 3 seeds cannot exclude it
+    assert over.verdict == "inconclusive" and over.interval[0] < 0 < over.interval[1]
+
+
+def test_seed_pairing_uses_only_the_seeds_both_arms_have(tmp_path):
+    base = np.linspace(0.1, 0.3, 60)
+    _write(tmp_path, "ch4/per_image/base.csv", base)
+    _write(tmp_path, "ch4/per_image/method.csv", base - 0.01)
+    _write(tmp_path, "ch4/per_image/replicates/method_seed1.csv", base + 0.5)   # the baseline has no seed 1
+    result = paired_improvement_over_seeds(tmp_path, "ch4/per_image/base.csv", "ch4/per_image/method.csv",
+                                           ["abs_rel"], None)
+    assert result.verdict == "reproduced" and result.effect == pytest.approx(0.01)
+    assert "one run per arm" in result.detail

@@ -131,3 +131,17 @@ def test_a_truncated_encoder_weights_file_named_in_the_params_is_named(tmp_path,
     assert cli.main(["train", "--params", params, "ch4", "monodepth2"]) == 1
     assert _one_line(capsys).startswith("depthcast: encoder.pt: not a readable weights file (")
     assert not (tmp_path / "runs/ch4/monodepth2/model.safetensors").exists()
+
+
+@pytest.mark.parametrize("extra, expected", [
+    ([], "--seed 1: name the replicate's --run-dir (runs/ch4/A6 is the run under params' seed)"),
+    (["--run-dir", "runs/ch4/seeds/A6_seed-1"], "--seed -1: a seed is an integer in [0, 2**63)"),
+])
+def test_a_replicate_seed_without_its_own_run_folder_is_refused(tmp_path, monkeypatch, capsys, extra, expected):
+    # a replicate trained into the main run's folder would overwrite (or resume) that run
+    monkeypatch.chdir(tmp_path)
+    params = _smoke_params(tmp_path, capsys)
+    seed = "-1" if extra else "1"
+    assert cli.main(["train", "--params", params, "ch4_instance", "A6", "--seed", seed, *extra]) == 1
+    assert _one_line(capsys) == f"depthcast: {expected}"
+    assert not (tmp_path / "runs").exists()

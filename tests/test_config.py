@@ -75,6 +75,12 @@ def _cpu_with(dotted: str, value):
         ("ch4.diagnosis_variants", [], "ch4.diagnosis_variants: List should have at least 1 item"),
         ("ch4.variants.A7", dict(family="manydepth", ego_level=None, shared_backbone=None, piecewise=None, pyramid=None),
          "ch4: variants: 'A7' is ours"),
+        # the arms trained again under other seeds
+        ("ch4.replicates.variants", ["A6", "A9"], "ch4: replicates.variants: A9 not in ch4.variants"),
+        ("ch4.replicates.seeds", [1, 1], "ch4.replicates: seeds: a value is named twice"),
+        ("ch4.replicates.seeds", [-1], "ch4.replicates.seeds.0: Input should be greater than or equal to 0"),
+        ("ch4.replicates.seeds", [2**63], "ch4.replicates.seeds.0: Input should be less than"),
+        ("ch4.replicates.seeds", [0, 1], "<root>: ch4.replicates.seeds: 0 is the top-level seed"),
     ],
 )
 def test_bad_values_name_the_key(key, value, expected):

@@ -92,9 +92,18 @@ def _train(args) -> int:
     known = getattr(module, "MODELS", None)   # chapters 5 and 6 check their variants themselves
     if known is not None and args.model not in known:
         raise UserError(f"unknown {args.chapter} model {args.model!r}; choose one of {', '.join(known)}")
-    check_writable(module.RUNS)   # a read-only run folder is found now, not at the first checkpoint
-    metrics = module.train(p, args.model)
-    print(f"{args.chapter}/{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}")
+    if args.seed is not None:   # a replicate of the model under another seed (ch4.replicates)
+        if args.run_dir is None:
+            raise UserError(f"--seed {args.seed}: name the replicate's --run-dir ({module.RUNS / args.model} "
+                            f"is the run under params' seed)")
+        if not 0 <= args.seed < 2**63:
+            raise UserError(f"--seed {args.seed}: a seed is an integer in [0, 2**63)")
+        p = p.model_copy(update={"seed": args.seed})
+    run_dir = {} if args.run_dir is None else {"run_dir": args.run_dir}
+    check_writable(args.run_dir.parent if args.run_dir else module.RUNS)   # found now, not at the first checkpoint
+    metrics = module.train(p, args.model, **run_dir)
+    print(f"{args.chapter}/{args.model}: {metrics['steps']} steps, final loss {metrics['final_loss']:.4g}"
+          + (f" (seed {p.seed}, {args.run_dir})" if run_dir else ""))
     return 0
 
 
@@ -345,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ch4: the Monodepth2-style baseline; ch4_instance: a key of ch4.variants; "
                         "ch5: a key of ch5.variants; ch6: a key of ch6.variants")
     p.add_argument("model")
+    p.add_argument("--seed", type=int, default=None,
+                   help="train under this seed instead of params' (a replicate: ch4.replicates); needs --run-dir")
+    p.add_argument("--run-dir", type=Path, default=None, help="where to train (default runs/CHAPTER/MODEL)")
     p = command("ch5-pose", _ch5_pose, "stage: train a tab:pose model on odometry 00-08 into runs/ch5/pose_MODEL, "
                 "or score one on 09/10 into results/ch5/pose/MODEL.json")
     p.add_argument("step", choices=("train", "evaluate"))

@@ -261,6 +261,24 @@ class Ch4VariantConfig(Section):
         return self.family == "insta_dm" or (self.family == "instance_depth" and bool(self.piecewise))
 
 
+class Ch4ReplicatesConfig(Section):
+    """The instance study's arms trained again under other seeds (stages ``train_ch4_replicate`` /
+    ``evaluate_ch4_replicate``, one per variant x seed; ``runs/ch4/seeds/<variant>_seed<s>``). With
+    the variants' main runs (the top-level ``seed``), the ledger's chapter-4 claims pair the arms
+    seed by seed, and their intervals resample seeds as well as test images."""
+
+    variants: list[str]          # keys of ch4.variants
+    seeds: list[Seed]            # besides the top-level seed; [] = one run per arm
+
+    @model_validator(mode="after")
+    def _each_once(self) -> "Ch4ReplicatesConfig":
+        for key in ("variants", "seeds"):
+            values = getattr(self, key)
+            if len(set(values)) != len(values):
+                raise ValueError(f"{key}: a value is named twice")
+        return self
+
+
 class Ch4Config(Section):
     """Chapter 4: the Monodepth2-style baseline and the instance-aware study."""
 
@@ -281,6 +299,8 @@ class Ch4Config(Section):
     # and those the diagnosis probes (stage diagnose_ch4); dvc.yaml iterates over both lists
     object_pose_variants: Annotated[list[str], Field(min_length=1)]
     diagnosis_variants: Annotated[list[str], Field(min_length=1)]
+    # the arms trained again under other seeds, so that a claim's interval holds training noise
+    replicates: Ch4ReplicatesConfig
 
     @model_validator(mode="after")
     def _ours_is_a_variant(self) -> "Ch4Config":
@@ -295,6 +315,9 @@ class Ch4Config(Section):
                 raise ValueError(f"{key}: {', '.join(unknown)} not in ch4.variants ({', '.join(self.variants)})")
             if len(set(names)) != len(names):
                 raise ValueError(f"{key}: a variant is named twice")
+        unknown = [n for n in self.replicates.variants if n not in self.variants]
+        if unknown:
+            raise ValueError(f"replicates.variants: {', '.join(unknown)} not in ch4.variants ({', '.join(self.variants)})")
         rigid = [n for n in self.object_pose_variants if not self.variants[n].has_object_poses]
         if rigid:
             raise ValueError(f"object_pose_variants: without object poses: {', '.join(rigid)}")
@@ -931,6 +954,13 @@ class Params(Section):
     bench: BenchConfig
 
     @model_validator(mode="after")
+    def _replicate_seeds_are_new(self) -> "Params":
+        if self.seed in self.ch4.replicates.seeds:   # that run is the variant's main one
+            raise ValueError(f"ch4.replicates.seeds: {self.seed} is the top-level seed (the main runs'); "
+                             f"name other seeds")
+        return self
+
+    @model_validator(mode="after")
     def _ch5_decoder_keeps_its_depth_range(self) -> "Params":
         # chapter 5 starts its decoder from the chapter-4 baseline's: the same sigmoid -> depth map,
         # or the started network predicts depths in other units than it learned
@@ -1013,7 +1043,7 @@ def _ch4(name: str) -> dict:
                      num_workers=0, device="cpu", deterministic=True)
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=1,
-                    instance=_ch4_instance(name), **_ch4_variants())
+                    instance=_ch4_instance(name), **_ch4_variants(name))
     if name == "cpu":
         # the depth-kit study (benchmarks/ch4_convergence.py, results/bench/ch4_convergence.json,
         # AbsRel on training drives): the detailed world (0.22 vs 0.26 smooth at 600 steps of batch
@@ -1028,19 +1058,20 @@ def _ch4(name: str) -> dict:
         # (depthkit/common.Objective); 100 unmasked steps are twice what it needed in a probe
         return dict(model=_depth_net(min_depth=CPU_MIN_DEPTH), loss=_OBJECTIVE, train=train, precision="fp32",
                     threads=2, stereo=False, lr_decay_at=0.75, augment=True, automask_warmup=100,
-                    instance=_ch4_instance(name), **_ch4_variants())
+                    instance=_ch4_instance(name), **_ch4_variants(name))
     # paper: thesis ch4 (40 epochs of batch 2 on KITTI Eigen-Zhou, lr 1e-4 decayed at epoch 15). The
     # thesis's encoders start from ImageNet: name such a local file in ch4.model.encoder_weights.
     train = dict(batch_size=2, lr=1e-4, weight_decay=0.0, max_steps=40 * 19_905, checkpoint_every=5000,
                  log_every=100, num_workers=8, device="auto", deterministic=False)
     return dict(model=_depth_net(), loss=_OBJECTIVE, train=train, precision="fp32", threads=8, stereo=False,
                 lr_decay_at=15 / 40, augment=True, automask_warmup=0, instance=_ch4_instance(name),
-                **_ch4_variants())
+                **_ch4_variants(name))
 
 
-def _ch4_variants() -> dict:
-    """tab:ablations' A1-A6 and ours (= A7), then the comparisons of tab:results, and which of them
-    the object-pose scoring and the diagnosis look at (the same in every preset)."""
+def _ch4_variants(name: str) -> dict:
+    """tab:ablations' A1-A6 and ours (= A7), then the comparisons of tab:results, which of them
+    the object-pose scoring and the diagnosis look at (the same in every preset), and the arms of
+    the ledger's paired claims trained again under two more seeds (smoke: one, of A6 only)."""
     none = dict(ego_level=None, shared_backbone=None, piecewise=None, pyramid=None)
 
     def ablation(ego_level, shared_backbone, piecewise, pyramid="base"):
@@ -1057,8 +1088,11 @@ def _ch4_variants() -> dict:
                 "insta_dm": dict(family="insta_dm", **none),
                 "manydepth": dict(family="manydepth", **none)}
     # every model with object poses; the diagnosis adds A5 (A6 without them: the rigid control)
+    # C4.1 (A5, A6), C4.3 (A1-A4), C4.4 (A6, ours), C4.5 (manydepth, ours): three seeds per arm
+    replicates = (dict(variants=["A6"], seeds=[1]) if name == "smoke" else
+                  dict(variants=["A1", "A2", "A3", "A4", "A5", "A6", "ours", "manydepth"], seeds=[1, 2]))
     return dict(variants=variants, object_pose_variants=["ours", "A6", "insta_dm"],
-                diagnosis_variants=["ours", "A6", "insta_dm", "A5"])
+                diagnosis_variants=["ours", "A6", "insta_dm", "A5"], replicates=replicates)
 
 
 def _ch4_instance(name: str) -> dict:

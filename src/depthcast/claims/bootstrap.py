@@ -81,3 +81,26 @@ def bootstrap_items(statistic: Callable[[np.ndarray], float], n_items: int, n_bo
     alpha = (1 - confidence) / 2
     low, high = np.quantile(values, [alpha, 1 - alpha])
     return Interval(float(statistic(np.arange(n_items))), float(low), float(high), int(n_items))
+
+
+def bootstrap_seeds_and_items(differences, n_boot: int = 10_000, confidence: float = 0.95, seed: int = 0) -> Interval:
+    """Percentile bootstrap interval of the mean of a ``(seeds, items)`` table of paired differences
+    (two arms trained under the same seeds, scored on the same items), resampling both levels:
+    seeds with replacement, then items with replacement (the same items for every drawn seed, as
+    the arms are paired on them). Training noise (between seeds) and test-set noise (between
+    items) both widen the interval; with one seed it is :func:`bootstrap_mean` of the items."""
+    d = np.asarray(differences, dtype=np.float64)
+    if d.ndim != 2 or d.size == 0:
+        raise ValueError(f"a (seeds, items) table of differences is needed, got shape {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise ValueError("bootstrap sample contains NaN or inf")
+    rng = np.random.default_rng(seed)
+    n_seeds, n_items = d.shape
+    means = np.empty(n_boot)
+    for k in range(n_boot):
+        seeds = rng.integers(0, n_seeds, size=n_seeds)
+        items = rng.integers(0, n_items, size=n_items)
+        means[k] = d[np.ix_(seeds, items)].mean()
+    alpha = (1 - confidence) / 2
+    low, high = np.quantile(means, [alpha, 1 - alpha])
+    return Interval(float(d.mean()), float(low), float(high), int(d.size))

@@ -24,7 +24,8 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from depthcast.claims.bootstrap import Interval, bootstrap_items, bootstrap_mean, paired_bootstrap
+from depthcast.claims.bootstrap import (Interval, bootstrap_items, bootstrap_mean, bootstrap_seeds_and_items,
+                                        paired_bootstrap)
 from depthcast.claims.registry import ClaimResult
 from depthcast.metrics.depth import METRICS
 
@@ -40,6 +41,22 @@ def per_image(ch: str, run: str) -> str:
 
 def per_seed(ch: str, run: str) -> str:
     return f"{ch}/per_seed/{run}.csv"
+
+
+#: a run trained again under other seeds: ``<ch>/per_image/replicates/<run>_seed<s>.csv`` beside
+#: the run's own file (its seed, the top-level one, is keyed ``main`` here)
+REPLICATES = "replicates"
+
+
+def seed_runs(root: Path, rel: str) -> dict[str, str]:
+    """The per-image file ``rel`` (``<ch>/per_image/<run>.csv``) and those of its replicates,
+    keyed ``main`` and ``seed<s>`` (in seed order)."""
+    path = Path(rel)
+    pattern = f"{path.stem}_seed*.csv"
+    found = {p.stem[len(path.stem) + 1:]: f"{path.parent}/{REPLICATES}/{p.name}"
+             for p in (root / path.parent / REPLICATES).glob(pattern)}
+    numbered = {k: v for k, v in found.items() if k[len("seed"):].isdigit()}
+    return {"main": rel} | {k: numbered[k] for k in sorted(numbered, key=lambda k: int(k[len("seed"):]))}
 
 
 def not_measured(files: Sequence[str], why: str = "") -> ClaimResult:
@@ -125,6 +142,34 @@ def paired_improvement(root: Path, baseline: str, method: str, metrics: Sequence
         return _no_common_items(files)
     ivs = {m: paired_bootstrap(a.loc[common, m], b.loc[common, m], LOWER_IS_BETTER[m]) for m in metrics}
     return _combine(ivs, files, extra)
+
+
+def paired_improvement_over_seeds(root: Path, baseline: str, method: str, metrics: Sequence[str],
+                                  subset: str | None = "all", extra: str = "") -> ClaimResult:
+    """:func:`paired_improvement` over every seed both arms were trained under (:func:`seed_runs`):
+    the differences are paired by seed and by item, and the interval resamples seeds and items
+    (:func:`~depthcast.claims.bootstrap.bootstrap_seeds_and_items`), so one lucky training run
+    cannot decide the verdict. With one run per arm it is :func:`paired_improvement`."""
+    if absent := _absent(root, [baseline, method]):
+        return absent
+    a_runs, b_runs = seed_runs(root, baseline), seed_runs(root, method)
+    seeds = [s for s in a_runs if s in b_runs]
+    if len(seeds) == 1:
+        return paired_improvement(root, baseline, method, metrics, subset, f"(one run per arm) {extra}".strip())
+    files = [f for s in seeds for f in (a_runs[s], b_runs[s])]
+    frames, common = _paired_items(root, files, subset)
+    if len(common) == 0:
+        return _no_common_items(files)
+    ivs, per_seed_effects = {}, []
+    for m in metrics:
+        a = np.stack([frames[2 * k].loc[common, m].to_numpy(dtype=float) for k in range(len(seeds))])
+        b = np.stack([frames[2 * k + 1].loc[common, m].to_numpy(dtype=float) for k in range(len(seeds))])
+        d = a - b if LOWER_IS_BETTER[m] else b - a
+        ivs[m] = bootstrap_seeds_and_items(d)
+        per_seed_effects.append(f"{m} " + ", ".join(f"{s} {e:+.4g}" for s, e in zip(seeds, d.mean(axis=1))))
+    note = (f"(paired by seed over {len(seeds)} seeds x {len(common)} items; the interval resamples both; "
+            f"per seed: {'; '.join(per_seed_effects)})")
+    return _combine(ivs, files, f"{note} {extra}".strip())
 
 
 def paired_values(baseline: Sequence[float], method: Sequence[float], metric: str, files: Sequence[str],

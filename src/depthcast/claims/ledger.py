@@ -23,6 +23,7 @@ from depthcast.claims.evidence import (
     grows_with,
     not_measured,
     paired_improvement,
+    paired_improvement_over_seeds,
     paired_values,
     per_image,
     per_seed,
@@ -206,7 +207,7 @@ CH4_DEFINITIONS = (
 
 @claim("C4.1", "ch4", "Piece-wise rigid instance poses improve depth, mostly on dynamic objects (A5 vs A6).")
 def _c4_1(root: Path) -> ClaimResult:
-    return all_of([paired_improvement(root, per_image("ch4", "A5"), per_image("ch4", "A6"), CH4_METRICS, subset=dynamic,
+    return all_of([paired_improvement_over_seeds(root, per_image("ch4", "A5"), per_image("ch4", "A6"), CH4_METRICS, subset=dynamic,
                                       extra=note) for dynamic, _, _, note in CH4_DEFINITIONS])
 
 
@@ -227,18 +228,18 @@ def _c4_3(root: Path) -> ClaimResult:
     # separate pose backbone): "P4 best" is A4 against each of the other three. A1 also has the
     # ResNet pyramid (ch4.variants.A1.pyramid), as in the thesis, where Layer5 is a ResNet's
     return all_of([
-        paired_improvement(root, per_image("ch4", "A1"), per_image("ch4", "A4"), ["abs_rel"],
+        paired_improvement_over_seeds(root, per_image("ch4", "A1"), per_image("ch4", "A4"), ["abs_rel"],
                            extra="(A4, P4, against A1, the backbone's last stage)"),
-        paired_improvement(root, per_image("ch4", "A3"), per_image("ch4", "A4"), ["abs_rel"],
+        paired_improvement_over_seeds(root, per_image("ch4", "A3"), per_image("ch4", "A4"), ["abs_rel"],
                            extra="(A4, ego pose from P4, against A3, from P8)"),
-        paired_improvement(root, per_image("ch4", "A2"), per_image("ch4", "A4"), ["abs_rel"],
+        paired_improvement_over_seeds(root, per_image("ch4", "A2"), per_image("ch4", "A4"), ["abs_rel"],
                            extra="(A4, P4, against A2, P16)"),
     ])
 
 
 @claim("C4.4", "ch4", "The full model (A7, the larger pyramid) is better than A6 (tab:ablations).")
 def _c4_4(root: Path) -> ClaimResult:
-    return paired_improvement(root, per_image("ch4", "A6"), per_image("ch4", "ours"), CH4_METRICS,
+    return paired_improvement_over_seeds(root, per_image("ch4", "A6"), per_image("ch4", "ours"), CH4_METRICS,
                               extra="(ours = A7; all points)")
 
 
@@ -247,8 +248,8 @@ def _c4_4(root: Path) -> ClaimResult:
 def _c4_5(root: Path) -> ClaimResult:
     ours, manydepth = per_image("ch4", "ours"), per_image("ch4", "manydepth")
     return all_of([part for dynamic, static, mean, note in CH4_DEFINITIONS for part in (
-        paired_improvement(root, manydepth, ours, CH4_METRICS, subset=dynamic, extra=note),
-        paired_improvement(root, manydepth, ours, CH4_METRICS, subset=mean,
+        paired_improvement_over_seeds(root, manydepth, ours, CH4_METRICS, subset=dynamic, extra=note),
+        paired_improvement_over_seeds(root, manydepth, ours, CH4_METRICS, subset=mean,
                            extra=f"(per-category mean: per image, ({static} + {dynamic}) / 2) {note}"))])
 
 
