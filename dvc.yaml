@@ -238,7 +238,7 @@ stages:
       - results/ch4/per_image/A4.csv
       - results/ch4/per_image/A5.csv
       - results/ch4/per_image/A6.csv
-      - results/ch4/per_image/replicates   # the arms' other seeds (ch4.replicates)
+      - results/replicates/ch4/per_image   # the arms' other seeds (ch4.replicates)
       # chapter 5 (C5.1-C5.5)
       - results/ch5/per_image/ours_500ms.csv
       - results/ch5/per_image/ours_1s.csv
@@ -759,7 +759,7 @@ stages:
 
   # ch4.replicates: the arms of the paired chapter-4 claims trained again under other seeds (the
   # main runs above are the top-level seed), so that the ledger pairs arms seed by seed and its
-  # intervals hold training noise. Results under results/ch4/{metrics,per_image}/replicates/ (the
+  # intervals hold training noise. Results under results/replicates/ch4/{metrics,per_image}/ (the
   # ledger reads the folder); their samples are cached, not committed.
   train_ch4_replicate:
     matrix:
@@ -825,8 +825,8 @@ stages:
       variant: ${ch4.replicates.variants}
       seed: ${ch4.replicates.seeds}
     cmd: >-
-      python -m depthcast evaluate --chapter ch4 --model replicates/${item.variant}_seed${item.seed} --family ch4_instance
-      --run-dir runs/ch4/seeds/${item.variant}_seed${item.seed}
+      python -m depthcast evaluate --chapter ch4 --model ${item.variant}_seed${item.seed} --family ch4_instance
+      --run-dir runs/ch4/seeds/${item.variant}_seed${item.seed} --results results/replicates
     deps:
       - src/depthcast/data/formats/common.py
       - src/depthcast/data/formats/kitti_odometry.py
@@ -874,12 +874,12 @@ stages:
       - ch4.instance
       - ch4.variants.${item.variant}
     metrics:
-      - results/ch4/metrics/replicates/${item.variant}_seed${item.seed}.json:
+      - results/replicates/ch4/metrics/${item.variant}_seed${item.seed}.json:
           cache: false
     outs:
-      - results/ch4/per_image/replicates/${item.variant}_seed${item.seed}.csv:
+      - results/replicates/ch4/per_image/${item.variant}_seed${item.seed}.csv:
           cache: false
-      - results/ch4/samples/replicates/${item.variant}_seed${item.seed}.npz
+      - results/replicates/ch4/samples/${item.variant}_seed${item.seed}.npz
 
   # the instance poses against the renderer's true object motion (and against predicting none)
   object_poses_ch4:
@@ -1093,7 +1093,7 @@ stages:
       - results/ch4/per_image/A6.csv
       - results/ch4/per_image/ours.csv
       - results/ch4/per_image/manydepth.csv
-      - results/ch4/per_image/replicates
+      - results/replicates/ch4/per_image
       - results/ch4/samples/monodepth2.npz
       - results/ch4/samples/manydepth.npz
       - results/ch4/samples/insta_dm.npz

@@ -360,7 +360,7 @@ table(pd.DataFrame(paired), "tab:ch4_paired",
 #
 # The study's models are single 150-step runs, and reruns move them by several hundredths. The
 # arms of the paired claims (params `ch4.replicates`) are trained again under other seeds (stages
-# `train_ch4_replicate`, `evaluate_ch4_replicate`: `ch4/per_image/replicates/`), and the ledger
+# `train_ch4_replicate`, `evaluate_ch4_replicate`: `replicates/ch4/per_image/`), and the ledger
 # pairs two arms seed by seed, its interval resampling seeds as well as test images
 # (`claims/evidence.paired_improvement_over_seeds`). Here: each arm's AbsRel per seed, and the
 # spread between seeds beside the differences between arms that the claims test.
@@ -374,7 +374,7 @@ def seed_scores(name: str) -> dict[int, pd.Series]:
     """AbsRel per subset of ``name``'s run under each seed it was trained with (the main run's file,
     then its replicates)."""
     files = {params.seed: f"{CHAPTER}/per_image/{name}.csv",
-             **{s: f"{CHAPTER}/per_image/replicates/{name}_seed{s}.csv" for s in params.ch4.replicates.seeds}}
+             **{s: f"replicates/{CHAPTER}/per_image/{name}_seed{s}.csv" for s in params.ch4.replicates.seeds}}
     return {s: pd.read_csv(result(rel)).groupby("subset")["abs_rel"].mean() for s, rel in files.items()}
 
 

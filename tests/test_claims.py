@@ -454,13 +454,13 @@ def test_seed_and_item_bootstrap_refuses_a_flat_or_empty_table():
 
 
 def test_seed_runs_finds_the_replicates_in_seed_order(tmp_path):
-    for rel in ("ch4/per_image/A6.csv", "ch4/per_image/replicates/A6_seed10.csv",
-                "ch4/per_image/replicates/A6_seed2.csv", "ch4/per_image/replicates/A60_seed1.csv",
-                "ch4/per_image/replicates/A6_seedx.csv"):
+    for rel in ("ch4/per_image/A6.csv", "replicates/ch4/per_image/A6_seed10.csv",
+                "replicates/ch4/per_image/A6_seed2.csv", "replicates/ch4/per_image/A60_seed1.csv",
+                "replicates/ch4/per_image/A6_seedx.csv"):
         _write(tmp_path, rel, [0.1])
     assert seed_runs(tmp_path, "ch4/per_image/A6.csv") == {
-        "main": "ch4/per_image/A6.csv", "seed2": "ch4/per_image/replicates/A6_seed2.csv",
-        "seed10": "ch4/per_image/replicates/A6_seed10.csv"}
+        "main": "ch4/per_image/A6.csv", "seed2": "replicates/ch4/per_image/A6_seed2.csv",
+        "seed10": "replicates/ch4/per_image/A6_seed10.csv"}
 
 
 def test_seeds_decide_a_verdict_one_run_per_arm_would_get_wrong(tmp_path):
@@ -469,7 +469,7 @@ def test_seeds_decide_a_verdict_one_run_per_arm_would_get_wrong(tmp_path):
     rng = np.random.default_rng(0)
     base = rng.uniform(0.1, 0.3, 100)
     for seed, delta in (("", -0.02), ("_seed1", 0.04), ("_seed2", 0.03)):
-        folder = "ch4/per_image" + ("/replicates" if seed else "")
+        folder = ("replicates/" if seed else "") + "ch4/per_image"
         _write(tmp_path, f"{folder}/base{seed}.csv", base)
         _write(tmp_path, f"{folder}/method{seed}.csv", base + delta)
     single = paired_improvement(tmp_path, "ch4/per_image/base.csv", "ch4/per_image/method.csv", ["abs_rel"], None)
@@ -487,7 +487,7 @@ def test_seed_pairing_uses_only_the_seeds_both_arms_have(tmp_path):
     base = np.linspace(0.1, 0.3, 60)
     _write(tmp_path, "ch4/per_image/base.csv", base)
     _write(tmp_path, "ch4/per_image/method.csv", base - 0.01)
-    _write(tmp_path, "ch4/per_image/replicates/method_seed1.csv", base + 0.5)   # the baseline has no seed 1
+    _write(tmp_path, "replicates/ch4/per_image/method_seed1.csv", base + 0.5)   # the baseline has no seed 1
     result = paired_improvement_over_seeds(tmp_path, "ch4/per_image/base.csv", "ch4/per_image/method.csv",
                                            ["abs_rel"], None)
     assert result.verdict == "reproduced" and result.effect == pytest.approx(0.01)

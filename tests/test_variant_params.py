@@ -22,8 +22,11 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]   # hang guard: ~15 s 
 
 CASES = {
     # dvc exp run -S ch4.variants.A6.ego_level=8: A6 with its ego pose read from P8
+    # (and its replicates under the other seeds of ch4.replicates)
     "ch4.variants.A6.ego_level": (8, {"train_ch4_instance@A6", "evaluate_ch4_instance@A6", "object_poses_ch4@A6",
-                                          "diagnose_ch4@A6", "notebook_ch4"}),
+                                      "diagnose_ch4@A6", "notebook_ch4",
+                                      *(f"{stage}_ch4_replicate@A6-{seed}" for stage in ("train", "evaluate")
+                                        for seed in (1, 2))}),
     "ch5.variants.ablation_d.automask": (True, {"train_ch5@ablation_d", "evaluate_ch5@ablation_d", "notebook_ch5"}),
     "ch6.variants.e2_vae.steps": (100, {"train_ch6@e2_vae", "evaluate_ch6@e2_vae", "notebook_ch6"}),
     # the generalisation study scores the inference-only model too

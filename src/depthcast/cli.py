@@ -217,16 +217,17 @@ def _evaluate(args) -> int:
     from depthcast.models.registry import load_depth_model
 
     p = load_params(args.params)
-    check_writable(*(path.parent for path in output_paths(args.chapter, args.model).values()))
+    paths = output_paths(args.chapter, args.model, args.results)
+    check_writable(*(path.parent for path in paths.values()))
     model = as_forecast(load_depth_model(args.family, args.run_dir, p), args.target_offset)
-    result = evaluate(model, p, chapter=args.chapter, name=args.model)
+    result = evaluate(model, p, chapter=args.chapter, name=args.model, results=args.results)
     fmt = lambda row: "null" if row is None else f"{row['abs_rel']:.4f}"  # noqa: E731
     print(f"{args.chapter}/{args.model}: AbsRel all {fmt(result['all'])}, static {fmt(result['static'])}, "
           f"dynamic {fmt(result['dynamic'])}, per-category mean {fmt(result['per_category_mean'])} "
           f"({result['_meta']['n_images']} images)")
     for note in result["_meta"]["notes"]:
         print(f"note: {note}")
-    for path in output_paths(args.chapter, args.model).values():
+    for path in paths.values():
         print(f"wrote {path}")
     return 0
 
@@ -388,6 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, help="result name (e.g. monodepth2, A6, ours_0.5s)")
     p.add_argument("--family", required=True, help="model family (depthcast.models.registry.FAMILIES)")
     p.add_argument("--run-dir", required=True, type=Path, help="what the family's training stage wrote")
+    p.add_argument("--results", type=Path, default=Path("results"),
+                   help="results root (results/replicates: a run under another seed, ch4.replicates)")
     p.add_argument("--target-offset", type=int, default=None,
                    help="score against the GT of frame t+N: the forecast horizon of a model that predicts the "
                         "present (a reference; today's depth reused as the forecast); a forecaster has its own")

@@ -43,8 +43,9 @@ def per_seed(ch: str, run: str) -> str:
     return f"{ch}/per_seed/{run}.csv"
 
 
-#: a run trained again under other seeds: ``<ch>/per_image/replicates/<run>_seed<s>.csv`` beside
-#: the run's own file (its seed, the top-level one, is keyed ``main`` here)
+#: a run trained again under other seeds: ``replicates/<ch>/per_image/<run>_seed<s>.csv``, the
+#: results layout under ``replicates/`` (the run's own file, under the top-level seed, is keyed
+#: ``main`` here)
 REPLICATES = "replicates"
 
 
@@ -53,8 +54,8 @@ def seed_runs(root: Path, rel: str) -> dict[str, str]:
     keyed ``main`` and ``seed<s>`` (in seed order)."""
     path = Path(rel)
     pattern = f"{path.stem}_seed*.csv"
-    found = {p.stem[len(path.stem) + 1:]: f"{path.parent}/{REPLICATES}/{p.name}"
-             for p in (root / path.parent / REPLICATES).glob(pattern)}
+    found = {p.stem[len(path.stem) + 1:]: f"{REPLICATES}/{path.parent}/{p.name}"
+             for p in (root / REPLICATES / path.parent).glob(pattern)}
     numbered = {k: v for k, v in found.items() if k[len("seed"):].isdigit()}
     return {"main": rel} | {k: numbered[k] for k in sorted(numbered, key=lambda k: int(k[len("seed"):]))}
 

@@ -207,8 +207,9 @@ CH4_DEFINITIONS = (
 
 @claim("C4.1", "ch4", "Piece-wise rigid instance poses improve depth, mostly on dynamic objects (A5 vs A6).")
 def _c4_1(root: Path) -> ClaimResult:
-    return all_of([paired_improvement_over_seeds(root, per_image("ch4", "A5"), per_image("ch4", "A6"), CH4_METRICS, subset=dynamic,
-                                      extra=note) for dynamic, _, _, note in CH4_DEFINITIONS])
+    a5, a6 = per_image("ch4", "A5"), per_image("ch4", "A6")
+    return all_of([paired_improvement_over_seeds(root, a5, a6, CH4_METRICS, subset=dynamic, extra=note)
+                   for dynamic, _, _, note in CH4_DEFINITIONS])
 
 
 @claim("C4.2", "ch4", "Rigid-scene models are much worse on dynamic than static points; static points dominate "
@@ -229,18 +230,18 @@ def _c4_3(root: Path) -> ClaimResult:
     # ResNet pyramid (ch4.variants.A1.pyramid), as in the thesis, where Layer5 is a ResNet's
     return all_of([
         paired_improvement_over_seeds(root, per_image("ch4", "A1"), per_image("ch4", "A4"), ["abs_rel"],
-                           extra="(A4, P4, against A1, the backbone's last stage)"),
+                                      extra="(A4, P4, against A1, the backbone's last stage)"),
         paired_improvement_over_seeds(root, per_image("ch4", "A3"), per_image("ch4", "A4"), ["abs_rel"],
-                           extra="(A4, ego pose from P4, against A3, from P8)"),
+                                      extra="(A4, ego pose from P4, against A3, from P8)"),
         paired_improvement_over_seeds(root, per_image("ch4", "A2"), per_image("ch4", "A4"), ["abs_rel"],
-                           extra="(A4, P4, against A2, P16)"),
+                                      extra="(A4, P4, against A2, P16)"),
     ])
 
 
 @claim("C4.4", "ch4", "The full model (A7, the larger pyramid) is better than A6 (tab:ablations).")
 def _c4_4(root: Path) -> ClaimResult:
     return paired_improvement_over_seeds(root, per_image("ch4", "A6"), per_image("ch4", "ours"), CH4_METRICS,
-                              extra="(ours = A7; all points)")
+                                         extra="(ours = A7; all points)")
 
 
 @claim("C4.5", "ch4", "Ours is better than the ManyDepth-style baseline on dynamic points and in the per-category "
@@ -250,7 +251,7 @@ def _c4_5(root: Path) -> ClaimResult:
     return all_of([part for dynamic, static, mean, note in CH4_DEFINITIONS for part in (
         paired_improvement_over_seeds(root, manydepth, ours, CH4_METRICS, subset=dynamic, extra=note),
         paired_improvement_over_seeds(root, manydepth, ours, CH4_METRICS, subset=mean,
-                           extra=f"(per-category mean: per image, ({static} + {dynamic}) / 2) {note}"))])
+                                      extra=f"(per-category mean: per image, ({static} + {dynamic}) / 2) {note}"))])
 
 
 # ------------------------------------------------------------------------------------ chapter 5
