@@ -42,9 +42,13 @@ def test_every_evaluate_stage_writes_where_dvc_yaml_says(stages):
     evaluate = {name: (argv, outs) for name, (argv, outs) in stages.items() if argv[3] == "evaluate"}
     assert len(evaluate) >= 10, sorted(stages)
     for name, (argv, outs) in evaluate.items():
-        expected = {p.as_posix() for p in layout.evaluation_paths(_option(argv, "--chapter"), _option(argv, "--model"))
-                    .values()}
+        root = Path(_option(argv, "--results")) if "--results" in argv else layout.RESULTS
+        expected = {p.as_posix() for p in layout.evaluation_paths(_option(argv, "--chapter"), _option(argv, "--model"),
+                                                                  root).values()}
         assert outs == expected, name
+    replicates = [name for name, (argv, _) in evaluate.items() if "--results" in argv]
+    assert replicates and all(Path(_option(evaluate[n][0], "--results")) == layout.REPLICATE_RESULTS
+                              for n in replicates)
 
 
 def test_every_training_stage_trains_into_its_run_folder(stages):
@@ -53,7 +57,8 @@ def test_every_training_stage_trains_into_its_run_folder(stages):
     assert len(train) >= 20
     for name, (argv, outs) in train.items():
         module = importlib.import_module(f"depthcast.experiments.{argv[4]}")
-        assert (module.RUNS / argv[5]).as_posix() in outs, name
+        run = Path(_option(argv, "--run-dir")) if "--run-dir" in argv else module.RUNS / argv[5]
+        assert run.as_posix() in outs, name
         assert module.RUNS.parent == layout.RUNS, name
 
 

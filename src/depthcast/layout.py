@@ -16,7 +16,11 @@ Results of chapter ``ch`` (``ch3`` .. ``ch6``, also ``data``, ``background``, ``
     results/<ch>/{tables,figures}/        the notebook's rendered artefacts
     results/bench/<name>.json             benchmarks and the stages' wall times
 
-Run folders: ``runs/<ch>/<name>/`` (``runs/pretrain/<encoder>``, ``runs/references``, ...).
+Replicates (a model trained again under another seed, ``ch4.replicates``): the same layout under
+``results/replicates/`` (``results/replicates/ch4/per_image/A6_seed1.csv``).
+
+Run folders: ``runs/<ch>/<name>/`` (``runs/pretrain/<encoder>``, ``runs/references``, ...; a
+replicate's ``runs/<ch>/seeds/<name>_seed<s>/``).
 """
 
 from __future__ import annotations
@@ -27,6 +31,10 @@ RESULTS = Path("results")
 RUNS = Path("runs")
 
 REFERENCE_RUNS = RUNS / "references"       # the fitted reference predictors (train_mean, copy_last_scan)
+# models trained again under other seeds (ch4.replicates): their results in the same layout under
+# results/replicates/ (the claims ledger pairs them with the main runs), their runs under runs/<ch>/seeds/
+REPLICATES = "replicates"
+REPLICATE_RESULTS = RESULTS / REPLICATES
 
 # the kinds of result every evaluated model leaves (evaluation_paths)
 METRICS, PER_IMAGE, SAMPLES, PER_SEED = "metrics", "per_image", "samples", "per_seed"
