@@ -233,7 +233,7 @@ def test_torchrun_two_processes_match_one(tmp_path):
     # Each rank was given its own run directory: only rank 0's exists.
     assert sorted(p.name for p in (tmp_path / "two").iterdir()) == ["rank0"]
     assert sorted(p.name for p in (tmp_path / "two" / "rank0").iterdir()) == \
-        sorted([CHECKPOINT_NAME, METRICS_NAME, WEIGHTS_NAME, "dvclive"])
+        sorted([METRICS_NAME, WEIGHTS_NAME, "dvclive"])
     w1, w2 = load_file(tmp_path / "one" / WEIGHTS_NAME), load_file(tmp_path / "two" / "rank0" / WEIGHTS_NAME)
     assert w1.keys() == w2.keys()
     for k in w1:
@@ -256,13 +256,41 @@ def test_curves_are_read_by_dvc_plots(tmp_path):
     assert all(float(v["loss"]) > 0 for v in values)
 
 
-def test_resume_refuses_another_seed_or_batch_size(tmp_path):
+def test_resume_refuses_another_seed_or_batch_size(tmp_path, monkeypatch):
     run = str(tmp_path / "run")
-    toy.main(["--run-dir", run, "--max-steps", "4", "--checkpoint-every", "2"])
+    monkeypatch.setenv("TOY_STOP_AT_STEP", "3")
+    with pytest.raises(toy.ToyStop):   # unfinished: the step-2 checkpoint is its resume state
+        toy.main(["--run-dir", run, "--max-steps", "8", "--checkpoint-every", "2"])
+    monkeypatch.delenv("TOY_STOP_AT_STEP")
     with pytest.raises(ConfigError, match=r"^seed: 1 differs from 0 in .*checkpoint.pt"):
         toy.main(["--run-dir", run, "--max-steps", "8", "--seed", "1"])
     with pytest.raises(ConfigError, match=r"^batch_size: 4 differs from 8"):
         toy.main(["--run-dir", run, "--max-steps", "8", "--batch-size", "4"])
+
+
+def test_a_finished_run_drops_its_resume_state_and_reruns_as_a_load(tmp_path):
+    """Known answer: the rerun returns the recorded metrics and holds the final weights without training;
+    any other seed, batch or step count is refused naming train_metrics.json."""
+    run = tmp_path / "run"
+    first = toy.main(["--run-dir", str(run), "--max-steps", "4", "--checkpoint-every", "2"])
+    assert sorted(p.name for p in run.iterdir()) == sorted([METRICS_NAME, WEIGHTS_NAME, "dvclive"])
+    weights = (run / WEIGHTS_NAME).read_bytes()
+    again = toy.main(["--run-dir", str(run), "--max-steps", "4", "--checkpoint-every", "2"])
+    assert again["resumed_from_step"] == 4 and _without_resume(again) == _without_resume(first)
+    assert (run / WEIGHTS_NAME).read_bytes() == weights
+    for flag, value, key in (("--seed", "1", "seed"), ("--batch-size", "4", "batch_size"),
+                             ("--max-steps", "8", "max_steps")):
+        with pytest.raises(ConfigError, match=rf"^{key}: .* differs from .*train_metrics.json, a finished run"):
+            toy.main(["--run-dir", str(run), "--max-steps", "4", flag, value])
+
+    from depthcast.config import TrainConfig
+    from depthcast.training import distributed as dd
+    from depthcast.training.loop import finished_run
+
+    model = toy.build_model(0.0)
+    cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=1e-4, max_steps=4, checkpoint_every=2, log_every=1)
+    assert finished_run(dd.setup("cpu"), run, model, cfg, seed=0) is not None
+    assert state_dict_sha256(model.state_dict()) == first["weights_sha256"]   # the final weights, loaded
 
 
 def test_on_step_start_gets_the_steps_done_also_after_a_resume(tmp_path):
@@ -273,12 +301,20 @@ def test_on_step_start_gets_the_steps_done_also_after_a_resume(tmp_path):
         return ((model(x) - y) ** 2).mean(), {}
 
     seen: list[int] = []
-    for max_steps in (3, 5):  # the second call resumes from the first's final checkpoint
-        cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=max_steps, checkpoint_every=1,
-                          log_every=1)
+
+    def stop_at_three(steps_done: int) -> None:
+        if steps_done == 3:
+            raise toy.ToyStop("stopped")   # after the step-3 checkpoint: the second call resumes there
+        seen.append(steps_done)
+
+    cfg = TrainConfig(batch_size=8, lr=1e-2, weight_decay=0.0, max_steps=5, checkpoint_every=1, log_every=1)
+    for hook in (stop_at_three, seen.append):
         torch.manual_seed(0)
-        fit(toy.build_model(0.0), loss_fn, toy.ToyDataset(), cfg, tmp_path / "run", seed=0,
-            runtime=toy.RUNTIME, on_step_start=seen.append)
+        try:
+            fit(toy.build_model(0.0), loss_fn, toy.ToyDataset(), cfg, tmp_path / "run", seed=0,
+                runtime=toy.RUNTIME, on_step_start=hook)
+        except toy.ToyStop:
+            pass
     assert seen == [0, 1, 2, 3, 4]
 
 
@@ -303,10 +339,9 @@ def test_ema_is_the_exponential_average_of_the_steps_and_lives_in_the_checkpoint
         torch.testing.assert_close(ema[k], expected[k], rtol=1e-6, atol=1e-7)
         assert torch.equal(raw[k], history[-1][k])
     assert metrics["ema_weights_sha256"] == state_dict_sha256(ema) and metrics["weights_sha256"] == state_dict_sha256(raw)
-    ckpt = load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
-    assert ckpt["ema_decay"] == 0.5 and int(ckpt["ema"]["n_averaged"]) == 4
-    with pytest.raises(ConfigError, match="ema_decay"):   # resuming with another decay is refused
-        fit(model, lambda net, b: (net(b[0]).mean(), {}), toy.ToyDataset(), cfg.model_copy(update=dict(max_steps=6)),
+    assert not (tmp_path / "run" / CHECKPOINT_NAME).exists()   # a finished run keeps no resume state
+    with pytest.raises(ConfigError, match="ema_decay"):   # rerunning with another decay is refused
+        fit(model, lambda net, b: (net(b[0]).mean(), {}), toy.ToyDataset(), cfg,
             tmp_path / "run", seed=0, runtime=toy.RUNTIME, ema_decay=0.9)
 
 

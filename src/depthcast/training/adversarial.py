@@ -38,8 +38,8 @@ from depthcast.runtime import set_deterministic
 from . import checkpoint as ck
 from . import distributed as dd
 from .curves import Curves
-from .loop import (NonFiniteLossError, _derived_seed, _make_loader, _mean_logs, _resume, save_state, start_run_dir,
-                   to_device, write_final)
+from .loop import (NonFiniteLossError, _derived_seed, _make_loader, _mean_logs, _resume, finished_run, save_state,
+                   start_run_dir, to_device, write_final)
 
 Update = Callable[[str, torch.Tensor], float]
 StepFn = Callable[[nn.Module, Any, Update], Mapping[str, float | torch.Tensor]]
@@ -157,6 +157,9 @@ def _fit(info: dd.DistInfo, modules: nn.Module, optimizers: dict, step_fn: StepF
     ckpt_path = run_dir / ck.CHECKPOINT_NAME
     # seeds every RNG for a fresh run (the caller built the modules from its own seed before)
     ck.seed_everything(seed + info.rank)
+    done = finished_run(info, run_dir, modules, cfg, seed)
+    if done is not None:
+        return done
     step, epoch, batch_in_epoch, last_loss = _resume(info, ckpt_path, modules, opt_group, sched_group, cfg, seed)
     start_step = step
     modules.train()

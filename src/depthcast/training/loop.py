@@ -6,7 +6,8 @@ rank. ``loss_fn`` must call ``model(...)`` (the DDP wrapper's forward), not ``mo
 
 Run-directory layout (written by rank 0 only)::
 
-    checkpoint.pt          latest checkpoint, replaced atomically; loads with weights_only=True
+    checkpoint.pt          latest checkpoint, replaced atomically; loads with weights_only=True;
+                           removed when the run finishes (module doc: a finished run)
     dvclive/               curves for ``dvc plots`` (plots/metrics/train/*.tsv)
     model.safetensors      final weights (the EMA's, with ``ema_decay``)  } written last, so their
     raw_model.safetensors  with ``ema_decay``: the optimised weights      } presence means the
@@ -20,11 +21,18 @@ as an uninterrupted one. Validation scores the optimised weights.
 Resuming: the same command on the same ``run_dir`` continues from ``checkpoint.pt``. Sample order
 depends only on (seed, epoch) and every RNG state is restored, so a resumed run ends with the same
 weights and metrics as an uninterrupted one (same seed, same machine, same number of processes).
+
+A finished run keeps its weights, curves and metrics but not its resume state: the checkpoint holds
+the weights four times over (Adam's two moments, the average), ~390 MB for a chapter-4 model, and
+nothing reads it once the final weights exist. The same command on a finished ``run_dir`` loads the
+final weights into the model and returns the recorded metrics (:func:`finished_run`); a different
+seed, batch, step count or EMA decay is refused, as a resume would be.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import random
 import sys
@@ -195,6 +203,9 @@ def _fit(info: dd.DistInfo, model, loss_fn, dataset, cfg: TrainConfig, runtime: 
     ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(ema_decay), use_buffers=True) if ema_decay else None
 
     ckpt_path = run_dir / ck.CHECKPOINT_NAME
+    done = finished_run(info, run_dir, model, cfg, seed, ema_decay)
+    if done is not None:
+        return done
     step, epoch, batch_in_epoch, last_loss = _resume(info, ckpt_path, model, optimizer, scheduler, cfg, seed,
                                                      ema, ema_decay)
     start_step, last_ckpt_step = step, step
@@ -333,7 +344,44 @@ def write_final(info: dd.DistInfo, run_dir: Path, model: nn.Module, *, step: int
         else:
             atomic_write(run_dir / WEIGHTS_NAME, lambda f: f.write(st_save(final, metadata=meta)))
         atomic_write_json(run_dir / METRICS_NAME, metrics, sort_keys=True)
+        (run_dir / ck.CHECKPOINT_NAME).unlink(missing_ok=True)   # after the metrics: a kill in between resumes
     return metrics
+
+
+def finished_run(info: dd.DistInfo, run_dir: Path, model: nn.Module, cfg: TrainConfig, seed: int,
+                 ema_decay: float = 0.0) -> dict[str, Any] | None:
+    """A ``run_dir`` that finished (metrics and weights, no checkpoint left) under this configuration:
+    its optimised weights loaded into ``model``, its metrics returned; None for any other folder.
+
+    Rank 0 reads the folder and hands the result to the others, as :func:`_resume` does."""
+    found = None
+    metrics_path, weights_path = run_dir / METRICS_NAME, run_dir / (RAW_WEIGHTS_NAME if ema_decay else WEIGHTS_NAME)
+    if info.is_main and metrics_path.is_file() and weights_path.is_file() \
+            and not (run_dir / ck.CHECKPOINT_NAME).exists():
+        from safetensors.torch import load_file
+
+        metrics = json.loads(metrics_path.read_text())
+        for key, now, then in (("seed", seed, metrics.get("seed")),
+                               ("batch_size", cfg.batch_size, metrics.get("global_batch_size")),
+                               ("max_steps", cfg.max_steps, metrics.get("steps")),
+                               ("ema_decay", float(ema_decay), float(metrics.get("ema_decay", 0.0)))):
+            if now != then:
+                raise ConfigError(f"{key}: {now} differs from {then} in {metrics_path}, a finished run that "
+                                  f"keeps no resume state; use a fresh run directory")
+        try:
+            weights = load_file(weights_path)
+        except Exception as err:   # a truncated or foreign file: name it
+            raise ck.CheckpointError(f"{weights_path}: not readable safetensors weights ({err})") from None
+        found = (metrics, weights)
+    found = dd.broadcast_object(found)
+    if found is None:
+        return None
+    metrics, weights = found
+    model.load_state_dict(weights)
+    if info.is_main:
+        print(f"{run_dir} finished at step {metrics['steps']}: its weights are loaded, nothing is trained",
+              file=sys.stderr, flush=True)
+    return {**metrics, "resumed_from_step": metrics["steps"]}
 
 
 def _mean_logs(logs: Mapping[str, Any], device: torch.device) -> dict[str, float]:
