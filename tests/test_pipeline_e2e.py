@@ -23,12 +23,12 @@ def _run(cmd, cwd, env, timeout=480):
 
 
 def _declared_outputs(dvc_yaml: Path) -> list[str]:
-    outs = []
-    for stage in yaml.safe_load(dvc_yaml.read_text())["stages"].values():
-        for kind in ("outs", "metrics", "plots"):
-            for entry in stage.get(kind, []):
-                outs.append(next(iter(entry)) if isinstance(entry, dict) else entry)
-    return outs
+    """Every stage's outs, metrics and plots as DVC resolves them (foreach and matrix stages
+    expanded with the copy's params)."""
+    from dvc.repo import Repo
+
+    with Repo(str(dvc_yaml.parent)) as repo:
+        return sorted({str(o.def_path) for stage in repo.index.stages for o in stage.outs})
 
 
 def _digest(path: Path) -> str:
