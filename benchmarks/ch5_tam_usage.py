@@ -23,8 +23,6 @@ other work.
 
 from __future__ import annotations
 
-import json
-import time
 from pathlib import Path
 
 import torch
@@ -32,6 +30,7 @@ import yaml
 from safetensors.torch import load_file
 from torch import nn
 
+from depthcast.bench import train_once
 from depthcast.config import validate
 from depthcast.depthkit import forecast
 from depthcast.evaluation.depth import evaluate
@@ -106,11 +105,7 @@ def run(cfg, timeit) -> dict:
             ch5.build_forecaster = with_gain(gain)   # training and loading build the same network
             params = configured(steps)
             run_dir = RUNS / name
-            timing = run_dir / "bench_seconds.json"   # a benchmark run is no DVC output: its time may live in it
-            if not (run_dir / WEIGHTS_NAME).is_file():
-                start = time.perf_counter()
-                ch5.train(params, VARIANT, run_dir=run_dir)
-                timing.write_text(json.dumps({"seconds": round(time.perf_counter() - start, 1)}))
+            minutes = train_once(run_dir, lambda: ch5.train(params, VARIANT, run_dir=run_dir), WEIGHTS_NAME)
             model = ch5.load_forecaster(run_dir, params)
             network = ch5.build_model(params, ch5.variant_config(params.ch5, VARIANT), weights=False)
             network.load_state_dict(load_file(run_dir / WEIGHTS_NAME))
@@ -121,9 +116,7 @@ def run(cfg, timeit) -> dict:
             real = evaluate(model, params, chapter="ch5", name=VARIANT, results=results, progress=False)["all"]
             still = evaluate(still_context(model), params, chapter="ch5", name=f"still_context_{VARIANT}",
                              results=results, progress=False)["all"]
-            seconds = json.loads(timing.read_text())["seconds"] if timing.is_file() else None
-            out[name] = {"gain": gain, "steps": steps,
-                         "train_minutes": None if seconds is None else round(seconds / 60, 2),
+            out[name] = {"gain": gain, "steps": steps, "train_minutes": minutes,
                          "abs_rel": real["abs_rel"], "abs_rel_still_context": still["abs_rel"],
                          "still_minus_real": still["abs_rel"] - real["abs_rel"],
                          "sq_rel": real["sq_rel"], "sq_rel_still_context": still["sq_rel"],

@@ -18,11 +18,11 @@ a machine that may have had other work.
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import yaml
 
+from depthcast.bench import train_once
 from depthcast.config import validate
 from depthcast.experiments import ch6, ch6_evaluation
 from depthcast.training import WEIGHTS_NAME
@@ -52,15 +52,9 @@ def run(cfg, timeit) -> dict:
     for name, (variant, steps) in CONFIGS.items():
         params = configured(steps)
         run_dir = RUNS / name
-        timing = run_dir / "bench_seconds.json"  # a benchmark run is no DVC output: its time may live in it
-        if not (run_dir / WEIGHTS_NAME).is_file():
-            start = time.perf_counter()
-            ch6.train(params, variant, run_dir=run_dir)
-            timing.write_text(json.dumps({"seconds": round(time.perf_counter() - start, 1)}))
+        minutes = train_once(run_dir, lambda: ch6.train(params, variant, run_dir=run_dir), WEIGHTS_NAME)
         scores = ch6_evaluation.evaluate_variant(params, variant, run_dir=run_dir, results=RUNS / f"{name}_results")
-        seconds = json.loads(timing.read_text())["seconds"] if timing.is_file() else None  # None: trained elsewhere
-        out[name] = {"variant": variant, "steps": steps,
-                     "train_minutes": None if seconds is None else round(seconds / 60, 2),
+        out[name] = {"variant": variant, "steps": steps, "train_minutes": minutes,   # None: trained elsewhere
                      "abs_rel": {f"t{n}": round(r["all"]["abs_rel"], 4) for n, r in scores.items()},
                      "pipeline_steps": configured_steps(),
                      "abs_rel_in_pipeline": {f"t{n}": pipeline_result(variant, n) for n in scores}}

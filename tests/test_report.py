@@ -91,3 +91,20 @@ def test_markdown_cells_keep_their_pipes(tmp_path):
     row = write_table(df, "x", "tab:pipes", root=tmp_path)["md"].read_text().splitlines()[-1]
     assert r"\|d - \hat d\|" in row
     assert row.count("|") - row.count(r"\|") == 3  # two columns: three cell borders
+
+
+def test_train_once_trains_a_missing_run_only_and_keeps_its_minutes(tmp_path):
+    calls = []
+
+    def train(run_dir=tmp_path / "run"):
+        calls.append(1)
+        run_dir.mkdir(exist_ok=True)
+        (run_dir / "model.safetensors").write_bytes(b"w")
+
+    first = bench.train_once(tmp_path / "run", train)
+    again = bench.train_once(tmp_path / "run", train)
+    assert calls == [1] and first == again and first is not None and first >= 0   # reused, minutes kept
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    (other / "model.safetensors").write_bytes(b"w")
+    assert bench.train_once(other, train) is None and calls == [1]   # trained elsewhere: no time known

@@ -9,6 +9,7 @@ ratios, not absolute times, are what gets quoted.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import platform
 import statistics
@@ -51,6 +52,24 @@ def make_timer(repeats: int) -> Callable[[Callable[[], object]], dict]:
         return {"median_s": statistics.median(times), "min_s": min(times), "repeats": repeats}
 
     return timeit
+
+
+TRAIN_SECONDS = "bench_seconds.json"   # in a benchmark's own run folder, which is no DVC output
+
+
+def train_once(run_dir: Path, train: Callable[[], object], weights: str = "model.safetensors") -> float | None:
+    """Train into ``run_dir`` unless its final ``weights`` exist; the training's minutes.
+
+    The seconds are kept beside the weights, so a rerun of the benchmark reuses the run and still
+    reports its cost; None for a run trained elsewhere (no record of its time)."""
+    record = run_dir / TRAIN_SECONDS
+    if not (run_dir / weights).is_file():
+        start = time.perf_counter()
+        train()
+        atomic_write_json(record, {"seconds": round(time.perf_counter() - start, 1)})
+    if not record.is_file():
+        return None
+    return round(json.loads(record.read_text())["seconds"] / 60, 2)
 
 
 def run(name: str, cfg: BenchConfig, benchmarks_dir: Path = Path("benchmarks"), out_dir: Path = OUT) -> Path:
