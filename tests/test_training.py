@@ -423,3 +423,11 @@ def test_neither_loop_writes_measured_time_into_its_run_folder(tmp_path):
     for run in ("one", "two"):
         written = [p for p in (tmp_path / run).rglob("*") if p.is_file()]
         assert not [p for p in written if b"samples_per_s" in p.read_bytes()], run
+
+
+def test_a_finished_run_with_unreadable_weights_is_named(tmp_path):
+    run = tmp_path / "run"
+    toy.main(["--run-dir", str(run), "--max-steps", "2", "--checkpoint-every", "2"])
+    (run / WEIGHTS_NAME).write_bytes(b"truncated")
+    with pytest.raises(CheckpointError, match=r"model.safetensors: unreadable, in a finished run"):
+        toy.main(["--run-dir", str(run), "--max-steps", "2", "--checkpoint-every", "2"])

@@ -353,30 +353,34 @@ def finished_run(info: dd.DistInfo, run_dir: Path, model: nn.Module, cfg: TrainC
     """A ``run_dir`` that finished (metrics and weights, no checkpoint left) under this configuration:
     its optimised weights loaded into ``model``, its metrics returned; None for any other folder.
 
-    Rank 0 reads the folder and hands the result to the others, as :func:`_resume` does."""
-    found = None
+    Rank 0 reads the folder and hands it to the others, as :func:`_resume` does; every rank then
+    checks it, so a refusal stops all of them (none waits for a rank that raised)."""
+    found: tuple | None = None
     metrics_path, weights_path = run_dir / METRICS_NAME, run_dir / (RAW_WEIGHTS_NAME if ema_decay else WEIGHTS_NAME)
     if info.is_main and metrics_path.is_file() and weights_path.is_file() \
             and not (run_dir / ck.CHECKPOINT_NAME).exists():
         from safetensors.torch import load_file
 
-        metrics = json.loads(metrics_path.read_text())
-        for key, now, then in (("seed", seed, metrics.get("seed")),
-                               ("batch_size", cfg.batch_size, metrics.get("global_batch_size")),
-                               ("max_steps", cfg.max_steps, metrics.get("steps")),
-                               ("ema_decay", float(ema_decay), float(metrics.get("ema_decay", 0.0)))):
-            if now != then:
-                raise ConfigError(f"{key}: {now} differs from {then} in {metrics_path}, a finished run that "
-                                  f"keeps no resume state; use a fresh run directory")
-        try:
-            weights = load_file(weights_path)
-        except Exception as err:   # a truncated or foreign file: name it
-            raise ck.CheckpointError(f"{weights_path}: not readable safetensors weights ({err})") from None
-        found = (metrics, weights)
+        path = metrics_path
+        try:   # a truncated or foreign file is named
+            metrics = json.loads(metrics_path.read_text())
+            path = weights_path
+            found = (metrics, load_file(weights_path), None)
+        except Exception as err:
+            found = (None, None, f"{path}: unreadable, in a finished run ({type(err).__name__}: {err})")
     found = dd.broadcast_object(found)
     if found is None:
         return None
-    metrics, weights = found
+    metrics, weights, error = found
+    if error is not None:
+        raise ck.CheckpointError(error)
+    for key, now, then in (("seed", seed, metrics.get("seed")),
+                           ("batch_size", cfg.batch_size, metrics.get("global_batch_size")),
+                           ("max_steps", cfg.max_steps, metrics.get("steps")),
+                           ("ema_decay", float(ema_decay), float(metrics.get("ema_decay", 0.0)))):
+        if now != then:
+            raise ConfigError(f"{key}: {now} differs from {then} in {metrics_path}, a finished run that "
+                              f"keeps no resume state; use a fresh run directory")
     model.load_state_dict(weights)
     if info.is_main:
         print(f"{run_dir} finished at step {metrics['steps']}: its weights are loaded, nothing is trained",
