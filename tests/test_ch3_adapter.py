@@ -21,6 +21,7 @@ from depthcast.models.gan import (CycleGAN, ImagePool, PatchDiscriminator, Resne
                                   to_gan)
 from depthcast.models.segmentation import DeepLabV3Plus, freeze
 from depthcast.training.adversarial import fit_alternating
+from training_toy import ToyStop
 
 torch.set_num_threads(1)
 
@@ -257,10 +258,6 @@ def test_deeplab_is_the_library_model_with_the_narrow_encoder_and_its_features()
 TOY_RUNTIME = RuntimeConfig(device="cpu", num_workers=0, deterministic=True, threads=1, cpu_capability="auto")
 
 
-class _Interrupted(RuntimeError):
-    """An in-process stand-in for a kill."""
-
-
 def _toy_gan(tmp_path, steps: int, name: str = "run", stop_after: int | None = None):
     cfg = TrainConfig(batch_size=2, lr=2e-4, weight_decay=0.0, max_steps=steps, checkpoint_every=3, log_every=1)
     torch.manual_seed(0)
@@ -270,9 +267,10 @@ def _toy_gan(tmp_path, steps: int, name: str = "run", stop_after: int | None = N
     scheds = ch3._schedulers(opts, 6, 0.5)
     g = torch.Generator().manual_seed(1)
     data = ch3.Unpaired(torch.rand(6, 3, 24, 24, generator=g), torch.rand(5, 3, 24, 24, generator=g) * 0.3, crop=16)
+
     def stop(step: int, loss: float) -> None:   # called after the step's checkpoint
         if step == stop_after:
-            raise _Interrupted(f"stopped after step {step}")
+            raise ToyStop(f"stopped after step {step}")
 
     return fit_alternating(cg, opts, lambda m, b, u: ch3.cyclegan_step(m, *b, u), data, cfg, tmp_path / name,
                            seed=0, runtime=TOY_RUNTIME, schedulers=scheds, on_step_end=stop)
@@ -280,7 +278,7 @@ def _toy_gan(tmp_path, steps: int, name: str = "run", stop_after: int | None = N
 
 def test_alternating_loop_resumes_exactly(tmp_path):
     straight = _toy_gan(tmp_path, 6, "straight")
-    with pytest.raises(_Interrupted):   # unfinished: its step-3 checkpoint is the resume state
+    with pytest.raises(ToyStop):   # unfinished: its step-3 checkpoint is the resume state
         _toy_gan(tmp_path, 6, "resumed", stop_after=3)
     assert not (tmp_path / "resumed" / "model.safetensors").exists()
     resumed = _toy_gan(tmp_path, 6, "resumed")   # continues from the step-3 checkpoint (pools, RNG, lr)
