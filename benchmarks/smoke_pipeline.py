@@ -5,13 +5,17 @@ project's files (tracked or not ignored, without results or ``dvc.lock``, as the
 does) into a temporary folder, writes the smoke ``params.yaml`` there and runs ``dvc repro`` once,
 timing each stage from DVC's "Running stage" line to the next one. So the per-stage start-up
 cost (interpreter, torch, DVC's own bookkeeping) is inside each stage's time, as it is for a user.
-The JSON keeps the slowest stages first and a total beside the issue's 5-minute bar.
+Beside it, the command's own time (``stage_times``: from the entry point's start, torch's import
+included, to its end) splits each stage into the command and the rest (the interpreter's start,
+DVC's hashing and its rewrite of ``dvc.lock``). The JSON keeps the slowest stages first and a
+total beside the issue's 5-minute bar.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import re
 import shutil
@@ -88,6 +92,14 @@ def timed_repro(repo: Path, env: dict[str, str]) -> tuple[dict[str, float], floa
     return stages, end - start, code
 
 
+def command_seconds(repo: Path) -> dict[str, float]:
+    """Each stage's own wall time, as its command recorded it in the copy (``stage_times``)."""
+    seconds = {}
+    for path in (repo / "results/bench").glob("stage_times_*.json"):
+        seconds.update({k: round(v["minutes"] * 60, 1) for k, v in json.loads(path.read_text())["stages"].items()})
+    return seconds
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "results/bench/smoke_pipeline.json")
@@ -97,7 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         repo = work / "repo"
         env = smoke_copy(repo)
+        for old in (repo / "results/bench").glob("stage_times_*.json"):
+            old.unlink()   # the copy's own measurements only
         stages, total, code = timed_repro(repo, env)
+        commands = command_seconds(repo)
     finally:
         if args.keep:
             print(f"kept {work}")
@@ -113,6 +128,10 @@ def main(argv: list[str] | None = None) -> int:
         "bar_minutes": 5,
         "n_stages": len(stages),
         "stages_seconds": dict(sorted(stages.items(), key=lambda kv: -kv[1])),
+        # the command's own share (stage_times, 0.6 s resolution) and the rest, summed over the stages
+        "commands_minutes": round(sum(commands.get(k, 0.0) for k in stages) / 60, 2),
+        "outside_commands_minutes": round(sum(v - commands.get(k, 0.0) for k, v in stages.items()) / 60, 2),
+        "command_seconds": {k: commands.get(k) for k in sorted(stages, key=lambda k: -stages[k])},
     }
     atomic_write_json(args.out, record, indent=1)
     print(f"wrote {args.out}: {total / 60:.1f} min over {len(stages)} stages")

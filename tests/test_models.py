@@ -89,8 +89,7 @@ def test_baseline_trains_and_loads_for_evaluation(tiny_kitti_params, tmp_path):
         ch4.train(p, "nonexistent")
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_training_steps_lower_the_objective_on_a_fixed_batch(tiny_kitti_params, precision):
+def test_training_steps_lower_the_objective_on_a_fixed_batch(tiny_kitti_params):
     from torch.utils.data import default_collate
 
     from depthcast.experiments import ch4
@@ -101,7 +100,7 @@ def test_training_steps_lower_the_objective_on_a_fixed_batch(tiny_kitti_params, 
     model = ch4.build_model(p.ch4)
     data = ch4.training_set(p, p.ch4)
     batch = default_collate([data[i] for i in (0, len(data) // 2)])
-    loss_fn = ch4.make_loss_fn(ch4.CH4, ObjectiveOptions.from_config(p.ch4.loss), precision)
+    loss_fn = ch4.make_loss_fn(ch4.CH4, ObjectiveOptions.from_config(p.ch4.loss), "fp32")
     opt = torch.optim.Adam(model.parameters(), lr=2e-4)
     losses = []
     for _ in range(15):
@@ -112,6 +111,35 @@ def test_training_steps_lower_the_objective_on_a_fixed_batch(tiny_kitti_params, 
         losses.append(loss.item())
     assert set(logs) == {"photometric", "smoothness", "automask_kept"}
     assert min(losses[-3:]) < 0.9 * losses[0]
+
+
+def test_bf16_objective_and_gradient_match_fp32(tiny_kitti_params):
+    """bf16 autocast computes the same objective and descent direction as fp32 at the same weights.
+
+    One forward and backward instead of a training run: on a CPU without native bf16 (AVX2 only,
+    as here) the emulated kernels take about 14 times as long as fp32, and the fp32 test above
+    already shows that these steps lower the objective."""
+    from torch.utils.data import default_collate
+
+    from depthcast.experiments import ch4
+    from depthcast.losses.reprojection import ObjectiveOptions
+
+    p = tiny_kitti_params
+    torch.manual_seed(0)
+    model = ch4.build_model(p.ch4)
+    data = ch4.training_set(p, p.ch4)
+    batch = default_collate([data[0]])
+    losses, grads = {}, {}
+    for precision in ("fp32", "bf16"):
+        loss_fn = ch4.make_loss_fn(ch4.CH4, ObjectiveOptions.from_config(p.ch4.loss), precision)
+        model.zero_grad()
+        loss, _ = loss_fn(model, batch)
+        loss.backward()
+        losses[precision] = loss.item()
+        grads[precision] = torch.cat([q.grad.flatten() for q in model.parameters() if q.grad is not None])
+    assert losses["bf16"] != losses["fp32"]   # autocast ran: bf16 rounding shows in the value
+    assert losses["bf16"] == pytest.approx(losses["fp32"], rel=0.02)
+    assert torch.nn.functional.cosine_similarity(grads["fp32"], grads["bf16"], dim=0) > 0.98
 
 
 def test_automask_warmup_trains_the_first_steps_unmasked(tiny_kitti_params):
