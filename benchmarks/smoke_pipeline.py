@@ -14,6 +14,7 @@ total beside the issue's 5-minute bar.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import json
 import os
@@ -44,10 +45,11 @@ def copy_tree(dest: Path, with_results: bool = False) -> None:
             shutil.copy2(src, dest / rel)
 
 
-# Measured footprint of one smoke `dvc repro`: up to 23 GB, half of it the run folders (~25 ResNet-18
-# trainings, each with its final checkpoint), half their copies in the DVC cache (`dvc repro` copies
-# outputs into the cache whatever cache.type says). Retained failed runs of it once filled a CI disk.
-SMOKE_FREE_GB = 25
+# Measured footprint of one smoke `dvc repro`: 6.7 GB on 2026-12-24 (23 GB while finished runs kept
+# their checkpoints), half of it the run folders (~30 small trainings), half their copies in the DVC
+# cache (`dvc repro` copies outputs into the cache whatever cache.type says). Retained failed runs of
+# it once filled a CI disk.
+SMOKE_FREE_GB = 10
 
 
 def smoke_copy(dest: Path, needs_gb: float = SMOKE_FREE_GB) -> dict[str, str]:
@@ -67,6 +69,28 @@ def smoke_copy(dest: Path, needs_gb: float = SMOKE_FREE_GB) -> dict[str, str]:
                 [sys.executable, "-m", "depthcast", "params", "--preset", "smoke"]):
         subprocess.run(cmd, cwd=dest, env=env, check=True, capture_output=True)
     return env
+
+
+@contextlib.contextmanager
+def stage_server(repo: Path, env: dict[str, str]):
+    """A ``depthcast stage-server`` for the copy (torch imported once for all its stages); yields the
+    environment that routes ``python -m depthcast`` through it (``depthcast.stage_server``)."""
+    folder = Path(tempfile.mkdtemp(prefix="depthcast-server-"))   # a short path: AF_UNIX caps its length
+    sock, log = folder / "stage.sock", folder / "server.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "depthcast", "stage-server", str(sock)], cwd=repo, env=env,
+                                stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 300   # hang guard: the imports take ~5 s
+        while not sock.exists():
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the stage server did not start: {log.read_text()[-2000:]}")
+            time.sleep(0.1)
+        yield dict(env, DEPTHCAST_STAGE_SERVER=str(sock))
+    finally:
+        proc.terminate()
+        proc.wait(timeout=60)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def timed_repro(repo: Path, env: dict[str, str]) -> tuple[dict[str, float], float, int]:
@@ -104,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "results/bench/smoke_pipeline.json")
     ap.add_argument("--keep", action="store_true", help="keep the temporary copy (its path is printed)")
+    ap.add_argument("--stage-server", action="store_true",
+                    help="run the stages through one `depthcast stage-server`, as the end-to-end test does")
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="depthcast-smoke-"))
     try:
@@ -111,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         env = smoke_copy(repo)
         for old in (repo / "results/bench").glob("stage_times_*.json"):
             old.unlink()   # the copy's own measurements only
-        stages, total, code = timed_repro(repo, env)
+        with stage_server(repo, env) if args.stage_server else contextlib.nullcontext(env) as run_env:
+            stages, total, code = timed_repro(repo, run_env)
         commands = command_seconds(repo)
     finally:
         if args.keep:
@@ -126,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"cpu_count": os.cpu_count(), "load_avg_1min_at_end": round(os.getloadavg()[0], 2)},
         "total_minutes": round(total / 60, 2),
         "bar_minutes": 5,
+        "stage_server": args.stage_server,
         "n_stages": len(stages),
         "stages_seconds": dict(sorted(stages.items(), key=lambda kv: -kv[1])),
         # the command's own share (stage_times, 0.6 s resolution) and the rest, summed over the stages

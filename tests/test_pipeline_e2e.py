@@ -12,7 +12,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from smoke_pipeline import smoke_copy  # noqa: E402  (the same copy the smoke timing benchmark makes)
+from smoke_pipeline import smoke_copy, stage_server  # noqa: E402  (the same copy the smoke timing benchmark makes)
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 
@@ -42,12 +42,14 @@ def smoke_repo(tmp_path_factory):
     The committed benchmark JSONs (results/bench/) are kept: they are inputs the notebooks render,
     measured outside the pipeline."""
     repo = tmp_path_factory.mktemp("repo")
-    env = smoke_copy(repo)
     dvc = [sys.executable, "-m", "dvc"]
-    # hang guard: the smoke `dvc repro` took about 8 minutes before chapter 5 (ca. 30 stages) joined it
-    _run([*dvc, "repro"], repo, env, timeout=3000)
-    yield repo, env, dvc
-    # ~23 GB (run folders and their DVC cache copies): removed even when a test failed, so that failed
+    # the stages run through one stage server (torch imported once, not ~100 times); the fresh-copy
+    # test below trains without it and compares the bytes
+    with stage_server(repo, smoke_copy(repo)) as env:
+        # hang guard: the smoke `dvc repro` of ~100 stages takes about 17 minutes here with the server
+        _run([*dvc, "repro"], repo, env, timeout=3600)
+        yield repo, env, dvc
+    # ~7 GB (run folders and their DVC cache copies): removed even when a test failed, so that failed
     # runs kept by pytest cannot fill the disk (`benchmarks/smoke_pipeline.py --keep` keeps a copy to look at)
     shutil.rmtree(repo, ignore_errors=True)
 
@@ -185,7 +187,9 @@ def test_notebook_reruns_give_identical_files(smoke_repo):
 def test_a_fresh_copy_trains_the_same_weights(smoke_repo, tmp_path):
     """A second fresh copy, from nothing, renders the same KITTI world and trains the baseline to the
     same bytes, every file of the run folder included: measured speed is kept out of run folders, so
-    the folder's hash in dvc.lock is reproducible (issue 19 item 3)."""
+    the folder's hash in dvc.lock is reproducible (issue 19 item 3). This copy runs its stages as
+    plain processes, the first one through the stage server: so this also shows that the server
+    changes no byte."""
     repo, _, dvc = smoke_repo
     fresh = tmp_path / "fresh"
     env = smoke_copy(fresh, needs_gb=2)   # one dataset and one run folder (~1 GB with its cache copy)

@@ -321,6 +321,13 @@ def _kernel(args) -> int:
     return 0
 
 
+def _stage_server(args) -> int:
+    from depthcast.stage_server import serve
+
+    serve(args.socket)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m depthcast", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -409,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("deps", _deps, "check dvc.yaml's code deps against each stage's import closure", params=False)
     p.add_argument("--write", action="store_true", help="rewrite the code deps of dvc.yaml to the closures")
     command("kernel", _kernel, "register this interpreter as the 'depthcast' Jupyter kernel", params=False)
+    p = command("stage-server", _stage_server, "serve stage commands from one process that imported torch once "
+                "(set DEPTHCAST_STAGE_SERVER=SOCKET for the commands; stage_server.py)")
+    p.add_argument("socket", type=Path)
     return parser
 
 
@@ -473,7 +483,7 @@ RESUMABLE = {"train"}  # commands whose run folders persist in dvc.yaml
 RUNTIME_COMMANDS = frozenset({
     "background", "prepare", "lidar-points", "intervals", "pretrain", "train", "ch5-pose", "ch5-diagnose",
     "ch5-references", "ch6-evaluate", "ch6-generalise", "ch4-segmenter", "ch4-object-poses", "ch4-diagnose",
-    "bench", "evaluate", "reference", "ch3-adapter", "ch3",
+    "bench", "evaluate", "reference", "ch3-adapter", "ch3", "stage-server",
 })
 
 

@@ -24,7 +24,9 @@ CODE_PREFIXES = ("src/", "notebooks/")
 
 # Modules that no stage lists, and why.
 EXEMPT = {
-    "src/depthcast/__main__.py": "calls cli.main",
+    "src/depthcast/__main__.py": "calls cli.main, in this process or in a stage server's child",
+    "src/depthcast/stage_server.py": "an opt-in way of starting a command's process; what the command computes is "
+                                     "the same bytes either way (tests/test_pipeline_e2e.py)",
     "src/depthcast/cli.py": "argument parsing and dispatch; a stage's work is in the modules it calls",
     "src/depthcast/config.py": "the schema and presets; the values a stage reads are in params.yaml, which DVC "
                                "tracks key by key",
