@@ -329,6 +329,7 @@ stages:
       # the stage-time records (results/bench/stage_times_*.json) are read but not a dependency:
       # every stage rewrites them, this one included, so they would keep the page stale forever
       - results/bench/smoke_pipeline.json
+      - results/bench/smoke_pipeline_stage_server.json
     outs:
       - results/index.html:
           cache: false

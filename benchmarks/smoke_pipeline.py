@@ -1,6 +1,6 @@
 """Wall-clock seconds of every stage of the ``smoke`` pipeline, from one ``dvc repro`` in a fresh copy.
 
-``python benchmarks/smoke_pipeline.py [--out results/bench/smoke_pipeline.json]`` copies the
+``python benchmarks/smoke_pipeline.py [--stage-server] [--out FILE]`` copies the
 project's files (tracked or not ignored, without results or ``dvc.lock``, as the end-to-end test
 does) into a temporary folder, writes the smoke ``params.yaml`` there and runs ``dvc repro`` once,
 timing each stage from DVC's "Running stage" line to the next one. So the per-stage start-up
@@ -126,11 +126,14 @@ def command_seconds(repo: Path) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=ROOT / "results/bench/smoke_pipeline.json")
+    ap.add_argument("--out", type=Path, help="default: results/bench/smoke_pipeline.json, "
+                    "or smoke_pipeline_stage_server.json with --stage-server")
     ap.add_argument("--keep", action="store_true", help="keep the temporary copy (its path is printed)")
     ap.add_argument("--stage-server", action="store_true",
                     help="run the stages through one `depthcast stage-server`, as the end-to-end test does")
     args = ap.parse_args(argv)
+    args.out = args.out or ROOT / "results/bench" / (
+        "smoke_pipeline_stage_server.json" if args.stage_server else "smoke_pipeline.json")
     work = Path(tempfile.mkdtemp(prefix="depthcast-smoke-"))
     try:
         repo = work / "repo"

@@ -137,11 +137,12 @@ def stage_times(bench: Path) -> list[tuple[str, str, float, str]]:
         record = json.loads(path.read_text())
         stages = sorted(record.get("stages", {}).items(), key=lambda kv: -kv[1]["minutes"])
         rows += [(path.name, name, v["minutes"], v.get("date", "")) for name, v in stages]
-    smoke = bench / "smoke_pipeline.json"
-    if smoke.is_file():
-        record = json.loads(smoke.read_text())
-        rows.append((smoke.name, f"whole smoke pipeline ({record['n_stages']} stages)", record["total_minutes"],
-                     record.get("date", "")))
+    for smoke in (bench / "smoke_pipeline.json", bench / "smoke_pipeline_stage_server.json"):
+        if smoke.is_file():
+            record = json.loads(smoke.read_text())
+            how = ", through the stage server" if record.get("stage_server") else ""
+            rows.append((smoke.name, f"whole smoke pipeline ({record['n_stages']} stages{how})",
+                         record["total_minutes"], record.get("date", "")))
     return rows
 
 
