@@ -46,7 +46,7 @@ def smoke_repo(tmp_path_factory):
     # the stages run through one stage server (torch imported once, not ~100 times); the fresh-copy
     # test below trains without it and compares the bytes
     with stage_server(repo, smoke_copy(repo)) as env:
-        # hang guard: the smoke `dvc repro` of ~100 stages takes about 17 minutes here with the server
+        # hang guard: the smoke `dvc repro` of 103 stages took 13 minutes here through the server
         _run([*dvc, "repro"], repo, env, timeout=3600)
         yield repo, env, dvc
     # ~7 GB (run folders and their DVC cache copies): removed even when a test failed, so that failed
