@@ -37,16 +37,13 @@ from pathlib import Path
 ENV = "DEPTHCAST_STAGE_SERVER"
 # imported once by the server: what every depth stage imports (torch's own import is ~2 s of it)
 PRELOAD = ("torch", "torchvision", "timm", "numpy", "scipy", "pandas", "cv2")
-_CODE = struct.Struct("!i")
+_CODE = struct.Struct("!i")   # the reply: the command's exit code
+_REFUSED = -1   # the server cannot run this request as a fresh process would: the client runs it
 
 
-def _send(conn: socket.socket, data: bytes, fds: list[int] | None = None) -> None:
+def _send(conn: socket.socket, data: bytes, fds: list[int]) -> None:
     """A length-prefixed message; ``fds`` ride along with its header (SCM_RIGHTS)."""
-    header = struct.pack("!I", len(data))
-    if fds:
-        socket.send_fds(conn, [header], fds)
-    else:
-        conn.sendall(header)
+    socket.send_fds(conn, [struct.pack("!I", len(data))], fds)
     conn.sendall(data)
 
 
@@ -80,9 +77,6 @@ def run_through_server(argv: list[str]) -> int | None:
         reply = _recv_exact(conn, _CODE.size)
     code = _CODE.unpack(reply)[0]
     return None if code == _REFUSED else code
-
-
-_REFUSED = -1   # the server cannot run this request as a fresh process would: the client runs it
 
 
 def _child(request: dict, fds: list[int], listener: socket.socket) -> None:
@@ -121,6 +115,7 @@ def _child(request: dict, fds: list[int], listener: socket.socket) -> None:
 
 
 def _serve_one(conn: socket.socket, listener: socket.socket, pythonpath: str | None) -> None:
+    """One request: fork its child, wait for it (or for its client to die), reply its exit code."""
     header, fds, _, _ = socket.recv_fds(conn, 4, 3)
     if len(header) < 4:
         raise ConnectionError("a short request")
