@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 from depthcast.io import atomic_write_json
+from depthcast.stage_server import ENV as STAGE_SERVER_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNNING = re.compile(r"^Running stage '([^']+)'")
@@ -86,7 +87,7 @@ def stage_server(repo: Path, env: dict[str, str]):
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"the stage server did not start: {log.read_text()[-2000:]}")
             time.sleep(0.1)
-        yield dict(env, DEPTHCAST_STAGE_SERVER=str(sock))
+        yield {**env, STAGE_SERVER_ENV: str(sock)}
     finally:
         proc.terminate()
         proc.wait(timeout=60)

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from depthcast.config import preset
+from depthcast.stage_server import ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -78,8 +79,6 @@ def test_a_killed_client_takes_its_stage_down(served, tmp_path):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     client = subprocess.Popen([sys.executable, "-m", "depthcast", "prepare", "kitti"], cwd=tmp_path, env=served_env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    from depthcast.stage_server import ENV
-
     (server,) = map(int, subprocess.run(["pgrep", "-f", f"stage-server {served_env[ENV]}"], capture_output=True,
                                         text=True).stdout.split())
     deadline = time.monotonic() + 60
