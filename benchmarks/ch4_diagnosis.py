@@ -21,22 +21,52 @@ Arms:
   neither): with them, a pixel that the object pose warps badly can drop out of the loss, and the
   head gets no gradient from it.
 
-Run: ``python -m depthcast bench ch4_diagnosis`` (5-10 minutes per arm on two threads); runs
-under ``runs/bench/ch4_diagnosis/`` are reused, ``DEPTHCAST_DIAGNOSIS_ONLY=name`` runs one arm and
-keeps the others' recorded rows. The study's own ``ours`` (its stage's metrics and
+The departures from the thesis's recipe that the README lists, one arm each (the thesis's value in
+place of the ``cpu`` preset's):
+
+- ``thesis_lr``: lr 1e-4 (decayed ×0.1 at the same 75 %) instead of 2e-4;
+- ``thesis_ema``: EMA decay 0.995 instead of 0.95;
+- ``thesis_head_widths``: the thesis's head widths on the same ResNet-18 backbone: a 256-channel
+  pyramid and ego head, 512-d instance tokens, 8 heads, a 2048-wide feed-forward, 3 + 3 layers;
+- ``segmenter_masks``: the frozen segmenter's instances (``ch4.instance.masks: segmenter``, the
+  thesis's set-up) instead of the renderer's masks;
+- ``input_96x320``: the study's networks at the rendered 96 × 320 instead of 64 × 192 (the
+  encoders still come from the baseline trained at 64 × 192).
+
+And the issue's remaining short trainings:
+
+- ``no_depth_gradient_in_masks``: the instance-warp branch trains the poses only: no depth
+  gradient inside the target's instance masks once the instance poses warp;
+- ``object_translation_penalty``: 0.01 x mean ||t_o|| / ||t_ego|| added to the loss;
+- ``moving_instances_only``: an oracle of mask selection: only the renderer's moving objects are
+  instances (parked cars warp with the camera), bounding what a better choice of masks can give.
+
+Run: ``python -m depthcast bench ch4_diagnosis`` (3-10 minutes per arm on two threads); runs
+under ``runs/bench/ch4_diagnosis/`` are reused, ``DEPTHCAST_DIAGNOSIS_ONLY=name[,name...]`` runs
+those arms and keeps the others' recorded rows. The study's own ``ours`` (its stage's metrics and
 ``results/ch4/diagnosis/ours.json``) is the row each arm is compared with.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
+import cv2
+import numpy as np
 import torch
+import torch.nn.functional as F
 from safetensors.torch import load_file
 
 from depthcast.config import load_params
+from depthcast.data.formats import synth_gt
+from depthcast.data.kitti_frames import parse_sequence
+from depthcast.depthkit.instance import InstanceDepthLoss
 from depthcast.evaluation import instance_diagnosis
 from depthcast.evaluation.depth import evaluate
 from depthcast.experiments import ch4_instance as ci
@@ -77,34 +107,149 @@ def no_box_embedding(params):
         instance=inst.model_copy(update=dict(ours=ours))))))
 
 
-# name -> (change of the model after it is built, change of the params); None: unchanged
-ARMS = {"zero_instance_motion": (zero_instance_motion, None),
-        "longer_training": (None, longer_training),
-        "no_masking": (None, no_masking),
-        "no_box_embedding": (None, no_box_embedding)}
+def _instance_study(params, **changes):
+    """``params`` with ``ch4.instance`` fields replaced."""
+    inst = params.ch4.instance.model_copy(update=changes)
+    return params.model_copy(update=dict(ch4=params.ch4.model_copy(update=dict(instance=inst))))
+
+
+def thesis_lr(params):
+    """The thesis's learning rate, 1e-4 (the preset's 2e-4), decayed x0.1 at the same 75 % of the steps."""
+    inst = params.ch4.instance
+    return _instance_study(params, train=inst.train.model_copy(update=dict(lr=1e-4)))
+
+
+def thesis_ema(params):
+    """The thesis's weight EMA, decay 0.995 (the preset's 0.95)."""
+    return _instance_study(params, ema_decay=0.995)
+
+
+def thesis_head_widths(params):
+    """The thesis's head widths on the preset's ResNet-18: 256-channel pyramid and ego head, 512-d
+    instance tokens with 8 heads, a 2048-wide feed-forward and 3 + 3 layers (the preset: 128 / 64
+    channels, 128-d, 4 heads, 256, 2 + 2)."""
+    inst = params.ch4.instance
+    ours = dict(inst.ours, ego_width=256,
+                instance=dict(inst.ours.get("instance", {}), d_model=512, heads=8, ffn=2048,
+                              encoder_layers=3, decoder_layers=3))
+    return _instance_study(params, ours=ours, larger_fpn=dict(inst.larger_fpn, channels=256))
+
+
+def segmenter_masks(params):
+    """The thesis's set-up for the instances: the frozen segmenter (stage train_ch4_segmenter) on every
+    frame, matched across frames by mask IoU, instead of the renderer's masks."""
+    return _instance_study(params, masks="segmenter")
+
+
+def input_96x320(params):
+    """The study's networks at the rendered 96 x 320 (the preset's 64 x 192), training and test; the
+    encoders still start from the baseline trained at 64 x 192."""
+    return params.model_copy(update=dict(data=params.data.model_copy(update=dict(height=96, width=320))))
+
+
+class DepthFrozenInMasks(InstanceDepthLoss):
+    """No depth gradient inside the target's instance masks once the instance poses warp: there the
+    photometric error trains the poses only (the depth of an object cannot absorb a wrong motion)."""
+
+    def forward(self, model, aug, K, t, s_pos, earlier, inst):
+        out = super().forward(model, aug, K, t, s_pos, earlier, inst)
+        if self.step < self.objective.instance_warmup or inst.masks.shape[1] == 0:
+            return out
+        inside = (inst.masks & inst.valid[..., None, None]).any(1, keepdim=True).float()   # (B, 1, H, W)
+        disps = []
+        for d in out.disps:
+            m = F.interpolate(inside, size=d.shape[-2:], mode="nearest").bool()
+            disps.append(torch.where(m, d.detach(), d))
+        return dataclasses.replace(out, disps=disps)
+
+
+class ObjectTranslationPenalty(InstanceDepthLoss):
+    """Adds ``WEIGHT`` x mean ||t_o|| / ||t_ego|| over the valid instances (the object's own translation
+    relative to the camera's, the ego term detached) once the instance poses warp."""
+
+    WEIGHT = 0.01   # one untuned value: a ratio of 1 then costs about a third of the photometric loss
+
+    def forward(self, model, aug, K, t, s_pos, earlier, inst):
+        self._last = (super().forward(model, aug, K, t, s_pos, earlier, inst), inst)
+        return self._last[0]
+
+    def loss(self, model, batch):
+        loss, logs = super().loss(model, batch)
+        out, inst = self._last
+        if self.step >= self.objective.instance_warmup and bool(inst.valid.any()):
+            t_obj = out.instance_poses[..., :3, 3].norm(dim=-1)                      # (B, N, S)
+            t_ego = out.ego_poses[..., :3, 3].norm(dim=-1).detach().clamp_min(1e-6)  # (B, S)
+            ratio = (t_obj / t_ego[:, None])[inst.valid].mean()
+            loss = loss + self.WEIGHT * ratio
+            logs = dict(logs, object_to_ego_penalty=ratio.detach())
+        return loss, logs
+
+
+class MovingInstanceFrames(ci.InstanceKittiFrames):
+    """The oracle of mask selection: only the renderer's moving objects keep their instance ids, so
+    parked cars warp rigidly with the camera and only moving ones get a pose of their own."""
+
+    def __call__(self, sequence: str, frame: int) -> dict:
+        out = super().__call__(sequence, frame)
+        folder, _ = parse_sequence(sequence)
+        moving = synth_gt.read_dynamic(self.drive(folder).path, frame).astype(np.uint8)
+        moving = cv2.resize(moving, (self.width, self.height), interpolation=cv2.INTER_NEAREST).astype(bool)
+        out["instance"] = np.where(moving, out["instance"], 0)
+        return out
+
+
+class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file outside sys.modules)
+    """One change to the study's ours; ``None``: as its stage trains."""
+
+    change_model: Callable | None = None     # applied to the model after it is built
+    change_params: Callable | None = None    # params -> params
+    loss: type | None = None                 # the loss class in place of the family's
+    frames: type | None = None               # the training frames in place of ch4_instance.InstanceKittiFrames
+
+    def doc(self) -> str:
+        return " ".join(" ".join((f.__doc__ or "").split()) for f in self if f is not None)
+
+
+ARMS = {"zero_instance_motion": Arm(change_model=zero_instance_motion),
+        "longer_training": Arm(change_params=longer_training),
+        "no_masking": Arm(change_params=no_masking),
+        "no_box_embedding": Arm(change_params=no_box_embedding),
+        "thesis_lr": Arm(change_params=thesis_lr),
+        "thesis_ema": Arm(change_params=thesis_ema),
+        "thesis_head_widths": Arm(change_params=thesis_head_widths),
+        "segmenter_masks": Arm(change_params=segmenter_masks),
+        "input_96x320": Arm(change_params=input_96x320),
+        "no_depth_gradient_in_masks": Arm(loss=DepthFrozenInMasks),
+        "object_translation_penalty": Arm(loss=ObjectTranslationPenalty),
+        "moving_instances_only": Arm(frames=MovingInstanceFrames)}
 
 
 def _scores(metrics: dict) -> dict:
     return {part: {m: metrics[part][m] for m in ("abs_rel", "sq_rel")} for part in ("all", "static", "dynamic")}
 
 
-def _train(params, name: str, change) -> Path:
+def _train(params, name: str, arm: Arm) -> Path:
     run_dir = RUNS / name
     if (run_dir / ci.WEIGHTS_NAME).is_file():
         return run_dir
-    build = ci.build_model
+    build, make_loss, frames = ci.build_model, ci.make_loss, ci.InstanceKittiFrames
 
     def changed_build(cfg, model_name):
         model = build(cfg, model_name)
-        if change is not None:
-            change(model)
+        if arm.change_model is not None:
+            arm.change_model(model)
         return model
 
-    ci.build_model = changed_build   # train() builds through the module attribute
+    def changed_loss(model, cfg, segment=None):
+        loss = make_loss(model, cfg, segment)
+        return arm.loss(loss.objective) if arm.loss is not None else loss
+
+    # train() builds, makes its loss and reads its frames through these module attributes
+    ci.build_model, ci.make_loss, ci.InstanceKittiFrames = changed_build, changed_loss, arm.frames or frames
     try:
         ci.train(params, MODEL, run_dir=run_dir)
     finally:
-        ci.build_model = build
+        ci.build_model, ci.make_loss, ci.InstanceKittiFrames = build, make_loss, frames
     return run_dir
 
 
@@ -116,22 +261,23 @@ def run(cfg, timeit) -> dict:
     if reference.is_file() and probes.is_file():
         rows["study (" + MODEL + ")"] = {"scores": _scores(json.loads(reference.read_text())),
                                          "probes": json.loads(probes.read_text())}
-    only = os.environ.get("DEPTHCAST_DIAGNOSIS_ONLY")
+    only = {name for name in os.environ.get("DEPTHCAST_DIAGNOSIS_ONLY", "").split(",") if name}
     recorded = Path("results/bench/ch4_diagnosis.json")
     previous = json.loads(recorded.read_text())["results"]["arms"] if recorded.is_file() else {}
-    for name, (change_model, change_params) in ARMS.items():
-        if only and name != only:
+    for name, arm in ARMS.items():
+        if only and name not in only:
             if name in previous:
                 rows[name] = previous[name]
             continue
-        arm_params = change_params(params) if change_params else params
-        run_dir = _train(arm_params, name, change_model)
+        arm_params = arm.change_params(params) if arm.change_params else params
+        start = time.perf_counter()
+        run_dir = _train(arm_params, name, arm)
+        minutes = (time.perf_counter() - start) / 60   # ~0 when an earlier run is reused
         results = run_dir / "evaluation"
         metrics = evaluate(ci.load_trained(run_dir, arm_params), arm_params, chapter="ch4", name=name,
                            results=results, progress=False)
         model = ci.build_model(arm_params.ch4, MODEL)
         model.load_state_dict(load_file(run_dir / ci.WEIGHTS_NAME))
         probes = instance_diagnosis.diagnose(name, arm_params, results=results, progress=False, model=model)
-        doc = " ".join((f.__doc__ or "").strip() for f in (change_model, change_params) if f is not None)
-        rows[name] = {"scores": _scores(metrics), "probes": probes, "doc": doc}
+        rows[name] = {"scores": _scores(metrics), "probes": probes, "doc": arm.doc(), "train_minutes": round(minutes, 2)}
     return {"model": MODEL, "arms": rows}
