@@ -1200,6 +1200,8 @@ stages:
       - results/ch4/diagnosis/A5.json
       - results/bench/ch4_convergence.json   # the depth-kit study (benchmarks/, committed)
       - results/bench/ch4_diagnosis.json     # the diagnosis trainings (benchmarks/, committed)
+      - results/bench/ch4_objective_levers.json  # the baseline's levers (benchmarks/, committed)
+      - results/bench/ch4_depth_bounds.json  # true-pose and supervised bounds (benchmarks/, committed)
       - results/bench/ch4_instance_head.json # the supervised probe of the instance pose head (benchmarks/, committed)
       - results/bench/ch4_train_step.json
       - runs/ch4/monodepth2

@@ -24,7 +24,8 @@ Arms:
 The departures from the thesis's recipe that the README lists, one arm each (the thesis's value in
 place of the ``cpu`` preset's):
 
-- ``thesis_lr``: lr 1e-4 (decayed ×0.1 at the same 75 %) instead of 2e-4;
+- ``thesis_lr``: lr 1e-4 (decayed ×0.1 at the same 75 %) instead of 2e-4; ``thesis_lr_seed1`` /
+  ``_seed2`` the same under the study's replicate seeds, to pair with its replicates of ours;
 - ``thesis_ema``: EMA decay 0.995 instead of 0.95;
 - ``thesis_head_widths``: the thesis's head widths on the same ResNet-18 backbone: a 256-channel
   pyramid and ego head, 512-d instance tokens, 8 heads, a 2048-wide feed-forward, 3 + 3 layers;
@@ -39,7 +40,9 @@ And the issue's remaining short trainings:
   gradient inside the target's instance masks once the instance poses warp;
 - ``object_translation_penalty``: 0.01 x mean ||t_o|| / ||t_ego|| added to the loss;
 - ``moving_instances_only``: an oracle of mask selection: only the renderer's moving objects are
-  instances (parked cars warp with the camera), bounding what a better choice of masks can give.
+  instances (parked cars warp with the camera), bounding what a better choice of masks can give;
+- ``own_boxes_in_sources``: each source pooled with the instance's own box there instead of the
+  target's (the thesis's proposals are per frame); training, evaluation and probes alike.
 
 Run: ``python -m depthcast bench ch4_diagnosis`` (3-10 minutes per arm on two threads); runs
 under ``runs/bench/ch4_diagnosis/`` are reused, ``DEPTHCAST_DIAGNOSIS_ONLY=name[,name...]`` runs
@@ -49,6 +52,7 @@ those arms and keeps the others' recorded rows. The study's own ``ours`` (its st
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -62,15 +66,20 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from safetensors.torch import load_file
+from torch import nn
 
+from depthcast.bench import load_module
 from depthcast.config import load_params
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import parse_sequence
+from depthcast.depthkit.common import unwrap
 from depthcast.depthkit.instance import InstanceDepthLoss
 from depthcast.evaluation import instance_diagnosis
 from depthcast.evaluation.depth import evaluate
 from depthcast.experiments import ch4_instance as ci
 from depthcast.models.instance_depth import InstanceDepthModel
+
+instance_head_probe = load_module(Path(__file__).with_name("ch4_instance_head.py"))   # its own_boxes: each frame's box of each instance
 
 RUNS = Path("runs/bench/ch4_diagnosis")
 MODEL = "ours"
@@ -117,6 +126,15 @@ def thesis_lr(params):
     """The thesis's learning rate, 1e-4 (the preset's 2e-4), decayed x0.1 at the same 75 % of the steps."""
     inst = params.ch4.instance
     return _instance_study(params, train=inst.train.model_copy(update=dict(lr=1e-4)))
+
+
+def thesis_lr_under_seed(seed: int):
+    """``thesis_lr`` under another seed, to pair with the study's replicate of ours under that seed
+    (``train_ch4_replicate@ours-<seed>``: the same training at lr 2e-4)."""
+    def change(params):
+        return thesis_lr(params).model_copy(update=dict(seed=seed))
+    change.__doc__ = f"{thesis_lr.__doc__} Seed {seed}, paired with the study's replicate ours_seed{seed}."
+    return change
 
 
 def thesis_ema(params):
@@ -198,6 +216,43 @@ class MovingInstanceFrames(ci.InstanceKittiFrames):
         return out
 
 
+class OwnBoxPooling(nn.Module):
+    """The instance head's ROI pooling with each frame's own box of each instance (``frame_boxes``,
+    ``(B, s+1, N, 4)``, set by :class:`OwnBoxLoss` before every forward) in place of the target's box in
+    every frame; the given boxes where none are set (an image without instances)."""
+
+    def __init__(self, roi: nn.Module):
+        super().__init__()
+        self.roi = roi
+        self.frame_boxes: torch.Tensor | None = None
+
+    def forward(self, feats, boxes: list[torch.Tensor], sizes):
+        own = self.frame_boxes
+        if own is not None and own.shape[2] == boxes[0].shape[0]:
+            B = own.shape[0]
+            boxes = [own[i % B, i // B] for i in range(len(boxes))]   # the head's frame-major order
+        return self.roi(feats, boxes, sizes)
+
+
+def own_box_pooling(model: torch.nn.Module) -> None:
+    """Each source's ROI features pooled with the instance's own box in that source (the box of its
+    mask there; the target's box where it is not visible) instead of the target's box; the box
+    embedding stays the target's."""
+    if not isinstance(model, InstanceDepthModel):
+        raise TypeError(f"{type(model).__name__} has no instance pose head")
+    model.instance_head.roi = OwnBoxPooling(model.instance_head.roi)
+
+
+class OwnBoxLoss(InstanceDepthLoss):
+    """Hands every forward's own boxes to :class:`OwnBoxPooling` (padding keeps the head's 1-pixel box)."""
+
+    def forward(self, model, aug, K, t, s_pos, earlier, inst):
+        own = instance_head_probe.own_boxes(inst)
+        pad = own.new_tensor([0.0, 0.0, 1.0, 1.0])
+        unwrap(model).instance_head.roi.frame_boxes = torch.where(inst.valid[:, None, :, None], own, pad)
+        return super().forward(model, aug, K, t, s_pos, earlier, inst)
+
+
 class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file outside sys.modules)
     """One change to the study's ours; ``None``: as its stage trains."""
 
@@ -215,23 +270,26 @@ ARMS = {"zero_instance_motion": Arm(change_model=zero_instance_motion),
         "no_masking": Arm(change_params=no_masking),
         "no_box_embedding": Arm(change_params=no_box_embedding),
         "thesis_lr": Arm(change_params=thesis_lr),
+        "thesis_lr_seed1": Arm(change_params=thesis_lr_under_seed(1)),
+        "thesis_lr_seed2": Arm(change_params=thesis_lr_under_seed(2)),
         "thesis_ema": Arm(change_params=thesis_ema),
         "thesis_head_widths": Arm(change_params=thesis_head_widths),
         "segmenter_masks": Arm(change_params=segmenter_masks),
         "input_96x320": Arm(change_params=input_96x320),
         "no_depth_gradient_in_masks": Arm(loss=DepthFrozenInMasks),
         "object_translation_penalty": Arm(loss=ObjectTranslationPenalty),
-        "moving_instances_only": Arm(frames=MovingInstanceFrames)}
+        "moving_instances_only": Arm(frames=MovingInstanceFrames),
+        "own_boxes_in_sources": Arm(change_model=own_box_pooling, loss=OwnBoxLoss)}
 
 
 def _scores(metrics: dict) -> dict:
     return {part: {m: metrics[part][m] for m in ("abs_rel", "sq_rel")} for part in ("all", "static", "dynamic")}
 
 
-def _train(params, name: str, arm: Arm) -> Path:
-    run_dir = RUNS / name
-    if (run_dir / ci.WEIGHTS_NAME).is_file():
-        return run_dir
+@contextlib.contextmanager
+def _arm_in_place(arm: Arm):
+    """ch4_instance builds its models, makes their losses and reads its frames through these module
+    attributes (the probes make the loss too), so the arm's changes go there while it runs."""
     build, make_loss, frames = ci.build_model, ci.make_loss, ci.InstanceKittiFrames
 
     def changed_build(cfg, model_name):
@@ -244,12 +302,17 @@ def _train(params, name: str, arm: Arm) -> Path:
         loss = make_loss(model, cfg, segment)
         return arm.loss(loss.objective) if arm.loss is not None else loss
 
-    # train() builds, makes its loss and reads its frames through these module attributes
     ci.build_model, ci.make_loss, ci.InstanceKittiFrames = changed_build, changed_loss, arm.frames or frames
     try:
-        ci.train(params, MODEL, run_dir=run_dir)
+        yield
     finally:
         ci.build_model, ci.make_loss, ci.InstanceKittiFrames = build, make_loss, frames
+
+
+def _train(params, name: str) -> Path:
+    run_dir = RUNS / name
+    if not (run_dir / ci.WEIGHTS_NAME).is_file():
+        ci.train(params, MODEL, run_dir=run_dir)
     return run_dir
 
 
@@ -270,14 +333,15 @@ def run(cfg, timeit) -> dict:
                 rows[name] = previous[name]
             continue
         arm_params = arm.change_params(params) if arm.change_params else params
-        start = time.perf_counter()
-        run_dir = _train(arm_params, name, arm)
-        minutes = (time.perf_counter() - start) / 60   # ~0 when an earlier run is reused
-        results = run_dir / "evaluation"
-        metrics = evaluate(ci.load_trained(run_dir, arm_params), arm_params, chapter="ch4", name=name,
-                           results=results, progress=False)
-        model = ci.build_model(arm_params.ch4, MODEL)
-        model.load_state_dict(load_file(run_dir / ci.WEIGHTS_NAME))
-        probes = instance_diagnosis.diagnose(name, arm_params, results=results, progress=False, model=model)
+        with _arm_in_place(arm):
+            start = time.perf_counter()
+            run_dir = _train(arm_params, name)
+            minutes = (time.perf_counter() - start) / 60   # ~0 when an earlier run is reused
+            results = run_dir / "evaluation"
+            metrics = evaluate(ci.load_trained(run_dir, arm_params), arm_params, chapter="ch4", name=name,
+                               results=results, progress=False)
+            model = ci.build_model(arm_params.ch4, MODEL)
+            model.load_state_dict(load_file(run_dir / ci.WEIGHTS_NAME))
+            probes = instance_diagnosis.diagnose(name, arm_params, results=results, progress=False, model=model)
         rows[name] = {"scores": _scores(metrics), "probes": probes, "doc": arm.doc(), "train_minutes": round(minutes, 2)}
     return {"model": MODEL, "arms": rows}

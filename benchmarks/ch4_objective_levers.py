@@ -14,7 +14,11 @@ so the photometric error barely tells depths apart. The arms change one thing ea
 - **the networks at the render size** (96 x 320 in, loss and evaluation input alike), with 400
   steps: about the baseline's wall time (the issue's "resolution at equal wall time");
 - **three times the steps** (3000, the same schedule shape: lr x 0.1 after 75 %), the training
-  curve on the training drives' validation frames showing how far longer training goes.
+  curve on the training drives' validation frames showing how far longer training goes;
+- **a shallower or a narrower network at equal wall time**: ResNet-10-T depth and pose encoders
+  (one basic block per stage instead of ResNet-18's two), or ResNet-18's with half the channels
+  in every stage; the decoder follows the encoder's channels; each with the steps that fit in the
+  baseline's minutes.
 
 Part 1 (no training) is ``ch4_depth_bounds``'s objective check at each offset and size: the
 photometric error of the true depth against the image-independent "farther with height" prior,
@@ -25,24 +29,25 @@ pipeline's evaluation. The arm ``baseline`` is the stage's training itself, reru
 every comparison is between runs on the same host and rendered data.
 
 Run: ``python -m depthcast bench ch4_objective_levers`` on the ``cpu`` params.yaml after
-``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, 75
+``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, 90
 minutes in all). Runs live under ``runs/bench/ch4_objective_levers/<arm>/`` and are reused when
 their weights exist (``bench_minutes.json`` beside them keeps the measured training minutes).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import time
 from pathlib import Path
 from typing import NamedTuple
 
+import timm
 import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from depthcast.bench import load_module
 from depthcast.config import load_params
 from depthcast.data.kitti_frames import TRAIN_SPLIT, split_index
 from depthcast.data.sequences import CH4, SnippetSpec
@@ -51,18 +56,33 @@ from depthcast.experiments import ch4
 from depthcast.losses.reprojection import ObjectiveOptions
 
 
-def _sibling(name: str):
-    """Another benchmark module of this folder (benchmarks are files, not a package)."""
-    spec = importlib.util.spec_from_file_location(f"benchmarks.{name}", Path(__file__).with_name(f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-bounds = _sibling("ch4_depth_bounds")
+bounds = load_module(Path(__file__).with_name("ch4_depth_bounds.py"))
 
 RUNS = Path("runs/bench/ch4_objective_levers")
 CHECK_OFFSETS = (1, 2, 3)
+
+
+# A training step with ResNet-10-T encoders took 0.69x one with ResNet-18's here, one with half-width
+# ResNet-18 encoders 0.56x (batch 4, 64 x 192, two threads, 2026-12-24: medians 0.42 and 0.34 s
+# against 0.61 s), so the baseline's 1000 steps' minutes hold about 1440 and 1800 of theirs
+RESNET10T_STEPS = 1440
+HALF_WIDTH_STEPS = 1800
+HALF_WIDTH_RESNET18 = "resnet18_half_width"
+
+
+def _register_half_width_resnet18() -> None:
+    """timm's ResNet-18 with half the channels in every stage (32-64-128-256; the 64-channel stem kept),
+    registered under ``HALF_WIDTH_RESNET18`` so that the kit's ``Encoder`` builds it by name."""
+    if HALF_WIDTH_RESNET18 in timm.list_models():
+        return
+
+    def resnet18_half_width(pretrained: bool = False, **kwargs):
+        return timm.models.resnet.resnet18(pretrained=False, channels=(32, 64, 128, 256), **kwargs)
+
+    # timm files an entrypoint under its module, which must be imported; the bench runner loads this
+    # file outside sys.modules, so it goes beside ResNet-18 in timm's resnet module (this process only)
+    resnet18_half_width.__module__ = timm.models.resnet.__name__
+    timm.models.register_model(resnet18_half_width)
 
 
 class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file outside sys.modules)
@@ -73,6 +93,7 @@ class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file ou
     loss_size: tuple[int, int] | None = None     # (H, W) of the photometric loss (default: the network size)
     net_size: tuple[int, int] | None = None      # (H, W) of the networks, the loss and the evaluation's input
     steps: int | None = None
+    encoder: str | None = None                   # timm name of the depth and pose encoders (default: the preset's)
 
 
 ARMS = {
@@ -82,6 +103,11 @@ ARMS = {
     "net_96x320_400": Arm("the networks at the render size, 400 steps (about the baseline's minutes)",
                           net_size=(96, 320), steps=400),
     "steps_3000": Arm("three times the steps (same schedule shape: lr x0.1 at 75 %)", steps=3000),
+    "resnet18_half_width_equal_time": Arm("ResNet-18 depth and pose encoders with half the channels in every stage, "
+                                          "as many steps as fit in the baseline's minutes",
+                                          encoder=HALF_WIDTH_RESNET18, steps=HALF_WIDTH_STEPS),
+    "resnet10t_equal_time": Arm("ResNet-10-T depth and pose encoders (one block per stage instead of two), "
+                                "as many steps as fit in the baseline's minutes", encoder="resnet10t", steps=RESNET10T_STEPS),
 }
 
 
@@ -123,7 +149,8 @@ def train_arm(params, name: str, arm: Arm) -> dict:
         params = _sized(params, arm.net_size)
     cfg = params.ch4
     train = cfg.train.model_copy(update={"max_steps": arm.steps} if arm.steps else {})
-    cfg = cfg.model_copy(update={"train": train})
+    model_cfg = cfg.model.model_copy(update=dict(encoder=arm.encoder, pose_encoder=arm.encoder) if arm.encoder else {})
+    cfg = cfg.model_copy(update={"train": train, "model": model_cfg})
     spec = SnippetSpec(f"ch4_{name}", inputs=(0,), targets=(0,), sources={0: arm.sources})
     torch.set_num_threads(params.runtime.threads)
     torch.manual_seed(params.seed)
@@ -144,7 +171,7 @@ def train_arm(params, name: str, arm: Arm) -> dict:
     return {"doc": arm.doc, "sources": list(arm.sources),
             "net_size": [params.data.height, params.data.width],
             "loss_size": list(arm.loss_size or (params.data.height, params.data.width)),
-            "steps": train.max_steps, "lr": train.lr, "snippets": len(dataset), "train_minutes": minutes,
+            "steps": train.max_steps, "lr": train.lr, "encoder": cfg.model.encoder, "snippets": len(dataset), "train_minutes": minutes,
             "s_per_step": round(60 * minutes / train.max_steps, 3), "timing_note": timing.get("note", ""),
             "val_abs_rel": _val_curve(run_dir), **bounds._scores(model, run_dir, params, name)}
 
@@ -160,6 +187,7 @@ def objective_checks(params) -> dict:
 
 
 def run(cfg, timeit) -> dict:
+    _register_half_width_resnet18()
     params = load_params("params.yaml")
     if params.preset != "cpu":
         raise SystemExit(f"ch4_objective_levers: run it on the cpu preset (params.yaml is {params.preset!r})")

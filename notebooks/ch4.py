@@ -301,9 +301,11 @@ table(pd.DataFrame(abl_rows).rename(columns=LABELS), "tab:ablations",
 # dynamic points and in the per-category mean) are decided by the claims stage (`python -m
 # depthcast claims` → `results/claims.json`, notebook `claims`), each under both definitions of
 # dynamic points (the renderer's moving objects; every movable-class instance). Shown here: the
-# per-image paired differences those claims rest on, with 95 % bootstrap intervals over the test
-# images (difference = first − second; negative = the first has the lower error), as the stage
-# `intervals_ch4` computed them (`ch4/intervals.csv`).
+# per-image paired differences of the main runs (the top-level seed), with 95 % bootstrap
+# intervals over the test images (difference = first − second; negative = the first has the lower
+# error), as the stage `intervals_ch4` computed them (`ch4/intervals.csv`). The claims pair the
+# arms seed by seed over `ch4.replicates.seeds` as well and resample seeds and images, so their
+# intervals (notebook `claims`) are wider than these; tab:ch4_seeds below shows each arm per seed.
 
 # %%
 INTERVALS = Intervals(result(f"{CHAPTER}/{INTERVALS_FILE}"))  # stage intervals_ch4
@@ -544,6 +546,25 @@ else:
 table(pd.DataFrame(diag_rows), "tab:ch4_diagnosis",
       "Chapter 4's diagnosis: per (instance, source frame) pair on the test split, moving and parked objects apart; "
       "training rows change one thing in ours (effect = its dynamic-point AbsRel / Sq Rel minus the study's ours).")
+
+# %% [markdown]
+# Which hypothesis the rows support, read off them: a head that reads the images predicts a
+# different motion from still inputs than from real ones; the scale ambiguity shows as a flow
+# error with the object pose no larger than the rigid one while λ is far from 1.
+
+# %%
+diag_df = pd.DataFrame(diag_rows)
+with_pose = diag_df[(diag_df.instances == "moving") & (diag_df["‖t‖ predicted [m]"] > 0)]
+still_ratio = with_pose["‖t‖ from still inputs [m]"] / with_pose["‖t‖ predicted [m]"]
+blind = int((abs(still_ratio - 1) < 0.02).sum())
+ambiguous = int(((with_pose["flow EPE [px]"] <= with_pose["flow EPE, rigid [px]"])
+                 & (abs(np.log(with_pose["λ median"])) > np.log(1.2))).sum())
+display(Markdown(
+    f"Of the {len(with_pose)} rows with object poses, **{blind}** predict a translation from still inputs within 2 % "
+    f"of the one from the real sources (ratio {still_ratio.min():.3f}–{still_ratio.max():.3f}): the instance head "
+    f"does not read the temporal evidence. In **{ambiguous}** of them the object pose warps the moving objects at "
+    f"least as well as the rigid warp with λ more than 20 % from 1, the signature of the depth / object-motion "
+    f"scale ambiguity."))
 
 # %% [markdown]
 # ## tab:ch4_instance_head — can the instance pose head read object motion at all?
@@ -893,6 +914,44 @@ else:
     show(fig, "fig:ch4_convergence")
     table(pd.DataFrame(rows), "tab:ch4_convergence",
           "The depth-kit study: one lever per row against the row it is compared with (benchmarks/ch4_convergence.py).")
+
+# %% [markdown]
+# ## The baseline's levers on the test split: AbsRel against training minutes
+# `results/bench/ch4_objective_levers.json` (`benchmarks/ch4_objective_levers.py`): the baseline
+# stage's training with one lever changed per arm, scored by the pipeline's test evaluation, against
+# its measured training minutes (an arm's note says when it shared the cores: its minutes are then
+# an upper bound). Beside them, `results/bench/ch4_depth_bounds.json`: the same training with the
+# true poses, and the same network supervised by the true depth. The issue's bar is AbsRel 0.15
+# within 10 minutes of training.
+
+# %%
+levers_path, bounds_path = RESULTS / "bench" / "ch4_objective_levers.json", RESULTS / "bench" / "ch4_depth_bounds.json"
+if not levers_path.is_file():
+    display(Markdown("_No lever study yet (`python -m depthcast bench ch4_objective_levers`)._"))
+else:
+    levers = json.loads(levers_path.read_text())["results"]["arms"]
+    bounds = json.loads(bounds_path.read_text())["results"] if bounds_path.is_file() else {}
+    fig, ax = plt.subplots(figsize=(10, 4))
+    rows = []
+    for (name, arm), marker in zip(levers.items(), "osD^vP*Xph"):
+        ax.scatter(arm["train_minutes"], arm["all"]["abs_rel"], marker=marker, s=40, label=name)
+        rows.append({"arm": name, "change": arm["doc"], "encoder": arm.get("encoder", "resnet18"),
+                     "input": "x".join(map(str, arm["net_size"])), "steps": arm["steps"],
+                     "training minutes": arm["train_minutes"], "s/step": arm["s_per_step"],
+                     **{f"AbsRel {part}": arm[part]["abs_rel"] for part in ("all", "static", "dynamic")},
+                     "timing note": arm.get("timing_note", "")})
+    for key, label, style in (("supervised_bound", "supervised by the true depth", ":"),
+                              ("true_pose_bound", "self-supervised, true poses", "-.")):
+        if key in bounds:
+            ax.axhline(bounds[key]["all"]["abs_rel"], color="0.4", ls=style, label=f"{label} ({bounds[key]['train_minutes']} min)")
+    ax.axhline(0.15, color="tab:red", ls="--", label="the issue's bar (0.15)")
+    ax.axvline(10, color="tab:red", ls=":", lw=0.8)
+    ax.set_xlabel("training minutes (measured)"), ax.set_ylabel("test AbsRel (all points)")
+    ax.set_ylim(0, 0.5), ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    show(fig, "fig:ch4_levers")
+    table(pd.DataFrame(rows), "tab:ch4_levers",
+          "The baseline's levers (benchmarks/ch4_objective_levers.py): one change per arm, test split, median-scaled.")
 
 # %% [markdown]
 # ## Speed: one training step and depth inference

@@ -101,10 +101,10 @@ def test_train_once_trains_a_missing_run_only_and_keeps_its_minutes(tmp_path):
         run_dir.mkdir(exist_ok=True)
         (run_dir / "model.safetensors").write_bytes(b"w")
 
-    first = bench.train_once(tmp_path / "run", train)
-    again = bench.train_once(tmp_path / "run", train)
+    first = bench.train_once(tmp_path / "run", train, "model.safetensors")
+    again = bench.train_once(tmp_path / "run", train, "model.safetensors")
     assert calls == [1] and first == again and first is not None and first >= 0   # reused, minutes kept
     other = tmp_path / "elsewhere"
     other.mkdir()
     (other / "model.safetensors").write_bytes(b"w")
-    assert bench.train_once(other, train) is None and calls == [1]   # trained elsewhere: no time known
+    assert bench.train_once(other, train, "model.safetensors") is None and calls == [1]   # trained elsewhere: no time known

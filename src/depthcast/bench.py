@@ -59,7 +59,7 @@ def make_timer(repeats: int) -> Callable[[Callable[[], object]], dict]:
 TRAIN_SECONDS = "bench_seconds.json"   # in a benchmark's own run folder, which is no DVC output
 
 
-def train_once(run_dir: Path, train: Callable[[], object], weights: str = "model.safetensors") -> float | None:
+def train_once(run_dir: Path, train: Callable[[], object], weights: str) -> float | None:
     """Train into ``run_dir`` unless its final ``weights`` exist; the training's minutes.
 
     The seconds are kept beside the weights, so a rerun of the benchmark reuses the run and still
@@ -74,14 +74,21 @@ def train_once(run_dir: Path, train: Callable[[], object], weights: str = "model
     return round(json.loads(record.read_text())["seconds"] / 60, 2)
 
 
+def load_module(path: Path):
+    """The benchmark file ``path`` as a module: benchmarks are files, not a package, so this is also
+    how one benchmark uses another's pieces (``load_module(Path(__file__).with_name("other.py"))``)."""
+    spec = importlib.util.spec_from_file_location(f"benchmarks.{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def run(name: str, cfg: BenchConfig, benchmarks_dir: Path = Path("benchmarks"), out_dir: Path = OUT) -> Path:
     path = benchmarks_dir / f"{name}.py"
     if not path.is_file():
         known = sorted(p.stem for p in benchmarks_dir.glob("*.py") if not p.stem.startswith("_"))
         raise FileNotFoundError(f"{path}: no such benchmark (known: {', '.join(known) or 'none'})")
-    spec = importlib.util.spec_from_file_location(f"benchmarks.{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_module(path)
     result = {"benchmark": name, "machine": machine(), "config": cfg.model_dump(),
               "results": module.run(cfg, make_timer(cfg.repeats))}
     return atomic_write_json(out_dir / f"{name}.json", result)
