@@ -15,6 +15,7 @@ so the photometric error barely tells depths apart. The arms change one thing ea
   steps: about the baseline's wall time (the issue's "resolution at equal wall time");
 - **three times the steps** (3000, the same schedule shape: lr x 0.1 after 75 %), the training
   curve on the training drives' validation frames showing how far longer training goes;
+- **the thesis's learning rate**, 1e-4 (the preset's 2e-4; the same schedule);
 - **a shallower or a narrower network at equal wall time**: ResNet-10-T depth and pose encoders
   (one basic block per stage instead of ResNet-18's two), or ResNet-18's with half the channels
   in every stage; the decoder follows the encoder's channels; each with the steps that fit in the
@@ -29,7 +30,7 @@ pipeline's evaluation. The arm ``baseline`` is the stage's training itself, reru
 every comparison is between runs on the same host and rendered data.
 
 Run: ``python -m depthcast bench ch4_objective_levers`` on the ``cpu`` params.yaml after
-``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, 90
+``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, 105
 minutes in all). Runs live under ``runs/bench/ch4_objective_levers/<arm>/`` and are reused when
 their weights exist (``bench_minutes.json`` beside them keeps the measured training minutes).
 """
@@ -94,6 +95,7 @@ class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file ou
     net_size: tuple[int, int] | None = None      # (H, W) of the networks, the loss and the evaluation's input
     steps: int | None = None
     encoder: str | None = None                   # timm name of the depth and pose encoders (default: the preset's)
+    lr: float | None = None
 
 
 ARMS = {
@@ -103,6 +105,7 @@ ARMS = {
     "net_96x320_400": Arm("the networks at the render size, 400 steps (about the baseline's minutes)",
                           net_size=(96, 320), steps=400),
     "steps_3000": Arm("three times the steps (same schedule shape: lr x0.1 at 75 %)", steps=3000),
+    "lr_1e-4": Arm("the thesis's (and Monodepth2's) learning rate 1e-4 instead of the preset's 2e-4", lr=1e-4),
     "resnet18_half_width_equal_time": Arm("ResNet-18 depth and pose encoders with half the channels in every stage, "
                                           "as many steps as fit in the baseline's minutes",
                                           encoder=HALF_WIDTH_RESNET18, steps=HALF_WIDTH_STEPS),
@@ -148,7 +151,7 @@ def train_arm(params, name: str, arm: Arm) -> dict:
     if arm.net_size is not None:
         params = _sized(params, arm.net_size)
     cfg = params.ch4
-    train = cfg.train.model_copy(update={"max_steps": arm.steps} if arm.steps else {})
+    train = cfg.train.model_copy(update={k: v for k, v in (("max_steps", arm.steps), ("lr", arm.lr)) if v})
     model_cfg = cfg.model.model_copy(update=dict(encoder=arm.encoder, pose_encoder=arm.encoder) if arm.encoder else {})
     cfg = cfg.model_copy(update={"train": train, "model": model_cfg})
     spec = SnippetSpec(f"ch4_{name}", inputs=(0,), targets=(0,), sources={0: arm.sources})

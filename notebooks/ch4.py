@@ -933,8 +933,8 @@ else:
     bounds = json.loads(bounds_path.read_text())["results"] if bounds_path.is_file() else {}
     fig, ax = plt.subplots(figsize=(10, 4))
     rows = []
-    for (name, arm), marker in zip(levers.items(), "osD^vP*Xph"):
-        ax.scatter(arm["train_minutes"], arm["all"]["abs_rel"], marker=marker, s=40, label=name)
+    for i, (name, arm) in enumerate(levers.items()):
+        ax.scatter(arm["train_minutes"], arm["all"]["abs_rel"], marker="osD^vP*Xph"[i % 10], s=40, label=name)
         rows.append({"arm": name, "change": arm["doc"], "encoder": arm.get("encoder", "resnet18"),
                      "input": "x".join(map(str, arm["net_size"])), "steps": arm["steps"],
                      "training minutes": arm["train_minutes"], "s/step": arm["s_per_step"],
