@@ -55,7 +55,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -68,7 +67,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file
 from torch import nn
 
-from depthcast.bench import load_module
+from depthcast.bench import load_module, selected_arms
 from depthcast.config import load_params
 from depthcast.data.formats import synth_gt
 from depthcast.data.kitti_frames import parse_sequence
@@ -324,13 +323,11 @@ def run(cfg, timeit) -> dict:
     if reference.is_file() and probes.is_file():
         rows["study (" + MODEL + ")"] = {"scores": _scores(json.loads(reference.read_text())),
                                          "probes": json.loads(probes.read_text())}
-    only = {name for name in os.environ.get("DEPTHCAST_DIAGNOSIS_ONLY", "").split(",") if name}
-    recorded = Path("results/bench/ch4_diagnosis.json")
-    previous = json.loads(recorded.read_text())["results"]["arms"] if recorded.is_file() else {}
+    to_run, kept = selected_arms("DEPTHCAST_DIAGNOSIS_ONLY", ARMS, Path("results/bench/ch4_diagnosis.json"))
     for name, arm in ARMS.items():
-        if only and name not in only:
-            if name in previous:
-                rows[name] = previous[name]
+        if name not in to_run:
+            if name in kept:
+                rows[name] = kept[name]
             continue
         arm_params = arm.change_params(params) if arm.change_params else params
         with _arm_in_place(arm):

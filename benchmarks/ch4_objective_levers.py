@@ -19,7 +19,13 @@ so the photometric error barely tells depths apart. The arms change one thing ea
 - **a shallower or a narrower network at equal wall time**: ResNet-10-T depth and pose encoders
   (one basic block per stage instead of ResNet-18's two), or ResNet-18's with half the channels
   in every stage; the decoder follows the encoder's channels; each with the steps that fit in the
-  baseline's minutes.
+  baseline's minutes;
+- **128 x 416 at equal wall time**: the issue's third resolution, above the ``cpu`` render's
+  96 x 320, so the arm renders the same synthetic KITTI world at 128 x 416 (same seed and
+  drives; under ``runs/bench/ch4_objective_levers/data/``) and trains, evaluates and scores on
+  it. Its steps are the baseline's 1000 scaled by the ratio of the two training steps' median
+  times, measured here before it trains (the test GT is that render's LiDAR, projected at
+  128 x 416: the same scans, so the same points up to the image border).
 
 Part 1 (no training) is ``ch4_depth_bounds``'s objective check at each offset and size: the
 photometric error of the true depth against the image-independent "farther with height" prior,
@@ -30,9 +36,11 @@ pipeline's evaluation. The arm ``baseline`` is the stage's training itself, reru
 every comparison is between runs on the same host and rendered data.
 
 Run: ``python -m depthcast bench ch4_objective_levers`` on the ``cpu`` params.yaml after
-``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, 105
-minutes in all). Runs live under ``runs/bench/ch4_objective_levers/<arm>/`` and are reused when
-their weights exist (``bench_minutes.json`` beside them keeps the measured training minutes).
+``dvc repro prepare_kitti`` (about 13 minutes per 1000 steps at 64 x 192 on two threads, two
+hours in all). Runs live under ``runs/bench/ch4_objective_levers/<arm>/`` and are reused when
+their weights exist (``bench_minutes.json`` beside them keeps the measured training minutes);
+``DEPTHCAST_LEVERS_ONLY=name[,name...]`` runs those arms and keeps the other rows as recorded
+(each new row records the machine it ran on).
 """
 
 from __future__ import annotations
@@ -48,8 +56,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from depthcast.bench import load_module
+from depthcast.bench import load_module, machine, make_timer, selected_arms
 from depthcast.config import load_params
+from depthcast.data.synth.datasets import render
 from depthcast.data.kitti_frames import TRAIN_SPLIT, split_index
 from depthcast.data.sequences import CH4, SnippetSpec
 from depthcast.depthkit.common import Objective, family_loss
@@ -58,8 +67,11 @@ from depthcast.losses.reprojection import ObjectiveOptions
 
 
 bounds = load_module(Path(__file__).with_name("ch4_depth_bounds.py"))
+train_step = load_module(Path(__file__).with_name("ch4_train_step.py"))
 
 RUNS = Path("runs/bench/ch4_objective_levers")
+RECORDED = Path("results/bench/ch4_objective_levers.json")
+RENDERED = "bench_render.json"   # written last into an arm's render: the render is complete
 CHECK_OFFSETS = (1, 2, 3)
 
 
@@ -96,6 +108,8 @@ class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file ou
     steps: int | None = None
     encoder: str | None = None                   # timm name of the depth and pose encoders (default: the preset's)
     lr: float | None = None
+    render_size: tuple[int, int] | None = None   # (H, W) of the arm's own synthetic KITTI render (default: the stage's)
+    equal_time: bool = False                     # steps: the baseline's, times its step time over this arm's (measured)
 
 
 ARMS = {
@@ -111,6 +125,9 @@ ARMS = {
                                           encoder=HALF_WIDTH_RESNET18, steps=HALF_WIDTH_STEPS),
     "resnet10t_equal_time": Arm("ResNet-10-T depth and pose encoders (one block per stage instead of two), "
                                 "as many steps as fit in the baseline's minutes", encoder="resnet10t", steps=RESNET10T_STEPS),
+    "net_128x416_equal_time": Arm("the world rendered at 128 x 416 and the networks at that size, as many steps as "
+                                  "fit in the baseline's minutes", net_size=(128, 416), render_size=(128, 416),
+                                  equal_time=True),
 }
 
 
@@ -147,11 +164,44 @@ def _val_curve(run_dir: Path) -> list[list[float]]:
     return [[int(step), round(float(value), 4)] for step, value in rows]
 
 
+def rendered_kitti(params, size: tuple[int, int]):
+    """``params`` reading a synthetic KITTI rendered at ``size`` (same world seed and drives as the
+    stage's), rendered once under ``RUNS / "data"`` and reused when complete."""
+    h, w = size
+    root = RUNS / "data" / f"kitti_{h}x{w}"
+    cfg = params.synth.kitti.model_copy(update=dict(height=h, width=w))
+    done = root / RENDERED
+    if not done.is_file():
+        start = time.perf_counter()
+        render("kitti", cfg, root, params.synth.seed, params.synth.workers)
+        done.write_text(json.dumps({"config": cfg.model_dump(), "seed": params.synth.seed,
+                                    "minutes": round((time.perf_counter() - start) / 60, 2)}))
+    return params.model_copy(update={"data": params.data.model_copy(update={"kitti_root": str(root)})})
+
+
+def step_seconds(params, size: tuple[int, int], repeats: int = 5) -> float:
+    """Median seconds of one training step of the baseline (batch, precision and threads of the
+    preset) at network size ``size``, on a fixed synthetic batch (``ch4_train_step``'s)."""
+    cfg = params.ch4
+    batch = train_step._batch(cfg.train.batch_size, *size)
+    torch.set_num_threads(params.runtime.threads)
+    _, _, step = train_step._model_and_step(cfg, batch, cfg.precision)
+    return make_timer(repeats)(step)["median_s"]
+
+
 def train_arm(params, name: str, arm: Arm) -> dict:
+    step_medians = {}
+    steps = arm.steps
+    if arm.equal_time:   # measured before any training, on the same (idle) machine
+        step_medians = {"baseline": round(step_seconds(params, (params.data.height, params.data.width)), 3),
+                        "arm": round(step_seconds(params, arm.net_size), 3)}
+        steps = round(params.ch4.train.max_steps * step_medians["baseline"] / step_medians["arm"])
+    if arm.render_size is not None:
+        params = rendered_kitti(params, arm.render_size)
     if arm.net_size is not None:
         params = _sized(params, arm.net_size)
     cfg = params.ch4
-    train = cfg.train.model_copy(update={k: v for k, v in (("max_steps", arm.steps), ("lr", arm.lr)) if v})
+    train = cfg.train.model_copy(update={k: v for k, v in (("max_steps", steps), ("lr", arm.lr)) if v})
     model_cfg = cfg.model.model_copy(update=dict(encoder=arm.encoder, pose_encoder=arm.encoder) if arm.encoder else {})
     cfg = cfg.model_copy(update={"train": train, "model": model_cfg})
     spec = SnippetSpec(f"ch4_{name}", inputs=(0,), targets=(0,), sources={0: arm.sources})
@@ -176,7 +226,8 @@ def train_arm(params, name: str, arm: Arm) -> dict:
             "loss_size": list(arm.loss_size or (params.data.height, params.data.width)),
             "steps": train.max_steps, "lr": train.lr, "encoder": cfg.model.encoder, "snippets": len(dataset), "train_minutes": minutes,
             "s_per_step": round(60 * minutes / train.max_steps, 3), "timing_note": timing.get("note", ""),
-            "val_abs_rel": _val_curve(run_dir), **bounds._scores(model, run_dir, params, name)}
+            **({"equal_time_step_medians_s": step_medians} if step_medians else {}),
+            "machine": machine(), "val_abs_rel": _val_curve(run_dir), **bounds._scores(model, run_dir, params, name)}
 
 
 def objective_checks(params) -> dict:
@@ -198,10 +249,12 @@ def run(cfg, timeit) -> dict:
     start = time.perf_counter()
     checks = objective_checks(params)
     check_minutes = round((time.perf_counter() - start) / 60, 2)
+    to_run, kept = selected_arms("DEPTHCAST_LEVERS_ONLY", ARMS, RECORDED)
+    trained = {name: train_arm(params, name, ARMS[name]) for name in to_run}
     return {
         "objective_check": checks,
         "objective_check_minutes": check_minutes,
-        "arms": {name: train_arm(params, name, arm) for name, arm in ARMS.items()},
+        "arms": {name: trained.get(name) or kept[name] for name in ARMS if name in trained or name in kept},
         "committed_baseline_abs_rel": json.loads(committed.read_text())["all"]["abs_rel"] if committed.is_file()
         else math.nan,
         "bar_abs_rel": 0.15,

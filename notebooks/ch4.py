@@ -929,7 +929,8 @@ levers_path, bounds_path = RESULTS / "bench" / "ch4_objective_levers.json", RESU
 if not levers_path.is_file():
     display(Markdown("_No lever study yet (`python -m depthcast bench ch4_objective_levers`)._"))
 else:
-    levers = json.loads(levers_path.read_text())["results"]["arms"]
+    levers_record = json.loads(levers_path.read_text())
+    levers, levers_machine = levers_record["results"]["arms"], levers_record["machine"]
     bounds = json.loads(bounds_path.read_text())["results"] if bounds_path.is_file() else {}
     fig, ax = plt.subplots(figsize=(10, 4))
     rows = []
@@ -939,7 +940,8 @@ else:
                      "input": "x".join(map(str, arm["net_size"])), "steps": arm["steps"],
                      "training minutes": arm["train_minutes"], "s/step": arm["s_per_step"],
                      **{f"AbsRel {part}": arm[part]["abs_rel"] for part in ("all", "static", "dynamic")},
-                     "timing note": arm.get("timing_note", "")})
+                     "timing note": arm.get("timing_note", ""),
+                     "host": (arm.get("machine") or levers_machine).get("platform", "")})
     for key, label, style in (("supervised_bound", "supervised by the true depth", ":"),
                               ("true_pose_bound", "self-supervised, true poses", "-.")):
         if key in bounds:

@@ -119,10 +119,15 @@ def test_cli_rejects_bad_params_before_any_work(tmp_path):
 
 
 @pytest.mark.parametrize("chapter", ["ch4", "ch4_instance"])
-def test_an_unknown_model_name_is_a_one_line_error(chapter, capsys):
+def test_an_unknown_model_name_is_a_one_line_error(chapter, capsys, tmp_path):
     from depthcast.cli import main
 
-    assert main(["train", chapter, "nosuch"]) == 1
+    # in-process, torch is already imported: the smoke preset's runtime (cpu_capability auto) runs
+    # on any CPU, where the cpu preset's avx2 pin is refused on an AVX-512 host before the name is read
+    params = tmp_path / "params.yaml"
+    assert main(["params", "--preset", "smoke", "-o", str(params)]) == 0
+    capsys.readouterr()
+    assert main(["train", chapter, "nosuch", "--params", str(params)]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'nosuch'" in err and "choose one of" in err, err
 

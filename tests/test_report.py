@@ -108,3 +108,21 @@ def test_train_once_trains_a_missing_run_only_and_keeps_its_minutes(tmp_path):
     other.mkdir()
     (other / "model.safetensors").write_bytes(b"w")
     assert bench.train_once(other, train, "model.safetensors") is None and calls == [1]   # trained elsewhere: no time known
+
+
+def test_selected_arms_runs_the_named_arms_and_keeps_the_recorded_rows_with_their_host(tmp_path, monkeypatch):
+    arms = {"baseline": 0, "wide": 1, "new": 2}
+    recorded = tmp_path / "levers.json"
+    recorded.write_text(json.dumps({"machine": {"platform": "old-host"}, "results": {"arms": {
+        "baseline": {"abs_rel": 0.25}, "wide": {"abs_rel": 0.29, "machine": {"platform": "other-host"}},
+        "dropped": {"abs_rel": 0.5}}}}))
+    monkeypatch.delenv("BENCH_ONLY", raising=False)
+    assert bench.selected_arms("BENCH_ONLY", arms, recorded) == (["baseline", "wide", "new"], {})   # unset: all, nothing kept
+    monkeypatch.setenv("BENCH_ONLY", "new")
+    to_run, kept = bench.selected_arms("BENCH_ONLY", arms, recorded)
+    assert to_run == ["new"]
+    assert kept == {"baseline": {"machine": {"platform": "old-host"}, "abs_rel": 0.25},      # the file's host
+                    "wide": {"machine": {"platform": "other-host"}, "abs_rel": 0.29}}        # its own; no row of a removed arm
+    monkeypatch.setenv("BENCH_ONLY", "new,nosuch")
+    with pytest.raises(SystemExit, match="BENCH_ONLY: no arm nosuch"):
+        bench.selected_arms("BENCH_ONLY", arms, recorded)

@@ -74,6 +74,25 @@ def train_once(run_dir: Path, train: Callable[[], object], weights: str) -> floa
     return round(json.loads(record.read_text())["seconds"] / 60, 2)
 
 
+def selected_arms(variable: str, arms, recorded: Path) -> tuple[list[str], dict]:
+    """The arms to run, and the rows to keep, for ``$variable`` = ``name[,name...]``.
+
+    Unset: every arm runs (each reuses its run folder when one exists) and nothing is kept. Set:
+    those arms run, and every other arm's row is taken from the benchmark's recorded JSON
+    ``recorded`` (``results.arms``), so that one arm can be added without retraining the rest; a
+    kept row without a ``machine`` of its own gets the recorded file's, the host it ran on."""
+    only = [name for name in os.environ.get(variable, "").split(",") if name]
+    unknown = sorted(set(only) - set(arms))
+    if unknown:
+        raise SystemExit(f"{variable}: no arm {', '.join(unknown)} (known: {', '.join(arms)})")
+    if not only:
+        return list(arms), {}
+    record = json.loads(recorded.read_text()) if recorded.is_file() else {"results": {"arms": {}}}
+    kept = {name: {"machine": record.get("machine"), **row} for name, row in record["results"]["arms"].items()
+            if name in arms and name not in only}
+    return only, kept
+
+
 def load_module(path: Path):
     """The benchmark file ``path`` as a module: benchmarks are files, not a package, so this is also
     how one benchmark uses another's pieces (``load_module(Path(__file__).with_name("other.py"))``)."""
