@@ -183,9 +183,9 @@ def step_seconds(params, size: tuple[int, int], repeats: int = 5) -> float:
     """Median seconds of one training step of the baseline (batch, precision and threads of the
     preset) at network size ``size``, on a fixed synthetic batch (``ch4_train_step``'s)."""
     cfg = params.ch4
-    batch = train_step._batch(cfg.train.batch_size, *size)
+    batch = train_step.synthetic_batch(cfg.train.batch_size, *size)
     torch.set_num_threads(params.runtime.threads)
-    _, _, step = train_step._model_and_step(cfg, batch, cfg.precision)
+    _, _, step = train_step.model_and_step(cfg, batch, cfg.precision)
     return make_timer(repeats)(step)["median_s"]
 
 

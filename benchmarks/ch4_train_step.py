@@ -28,7 +28,8 @@ from depthcast.losses.photometric import edge_aware_smoothness
 from depthcast.losses.reprojection import IDENTITY_TIE_BREAK, ObjectiveOptions
 
 
-def _batch(B: int, H: int, W: int, seed: int = 0) -> dict:
+def synthetic_batch(B: int, H: int, W: int, seed: int = 0) -> dict:
+    """``B`` snippets of three smooth random frames at ``H`` x ``W`` with the KITTI-like intrinsics."""
     g = torch.Generator().manual_seed(seed)
     coarse = torch.rand(B, 3, 3, H // 8, W // 8, generator=g)
     images = F.interpolate(coarse.flatten(0, 1), size=(H, W), mode="bilinear", align_corners=False)
@@ -96,7 +97,8 @@ def reference_loss(model, batch, options: ObjectiveOptions):
 
 # ---- measurement --------------------------------------------------------------------------------
 
-def _model_and_step(ch, batch, precision: str, channels_last: bool = False):
+def model_and_step(ch, batch, precision: str, channels_last: bool = False):
+    """The baseline of ``ch`` (seed 0), its loss, and one Adam training step on ``batch`` as a closure."""
     torch.manual_seed(0)
     model = ch4.build_model(ch)
     if channels_last:
@@ -115,7 +117,7 @@ def _model_and_step(ch, batch, precision: str, channels_last: bool = False):
 
 def _eval_loss(ch, batch, precision: str, channels_last: bool = False) -> float:
     """The loss of the untrained model (seed 0) in eval mode: the arms compute the same thing."""
-    model, loss_fn, _ = _model_and_step(ch, batch, precision, channels_last)
+    model, loss_fn, _ = model_and_step(ch, batch, precision, channels_last)
     model.eval()
     with torch.no_grad():
         return float(loss_fn(model, batch)[0])
@@ -151,7 +153,7 @@ def run(cfg, timeit) -> dict:
     results = {"batch_size": B, "encoder": ch.model.encoder, "before": before, "chosen": chosen,
                "steps": {}, "inference": {}}
     H, W = params.data.height, params.data.width
-    batch = _batch(B, H, W)
+    batch = synthetic_batch(B, H, W)
     arms = {
         "before (bf16)": before,
         "fp32, 1 thread": dict(precision="fp32", threads=1, channels_last=False),
@@ -161,7 +163,7 @@ def run(cfg, timeit) -> dict:
     }
     reference = _eval_loss(ch, batch, "fp32")
     for name, arm in arms.items():
-        _, _, step = _model_and_step(ch, batch, arm["precision"], arm["channels_last"])
+        _, _, step = model_and_step(ch, batch, arm["precision"], arm["channels_last"])
         loss = _eval_loss(ch, batch, arm["precision"], arm["channels_last"])
         results["steps"][f"{H}x{W}/{name}"] = {
             **_timed(timeit, step, arm["threads"], B), **arm, "loss": loss,
@@ -191,19 +193,19 @@ def run(cfg, timeit) -> dict:
         loss.backward()
         ref_opt.step()
 
-    _, _, ours_step = _model_and_step(ch, batch, "fp32")
+    _, _, ours_step = model_and_step(ch, batch, "fp32")
     ours_t, ref_t = _timed(timeit, ours_step, cores, B), _timed(timeit, ref_step, cores, B)
     results["steps"][f"{H}x{W}/reference_design_fp32"] = {
         **ref_t, "same_loss": abs(reference - ref) < 1e-3 * max(abs(ref), 1e-8), "loss_ours": reference,
         "loss_reference": ref, "speedup_ours_over_reference": ref_t["median_s"] / ours_t["median_s"]}
 
     # the thesis's input size, fp32 (bf16 is the slow kernel here, see BEFORE)
-    _, _, big_step = _model_and_step(ch, _batch(B, 192, 640), "fp32")
+    _, _, big_step = model_and_step(ch, synthetic_batch(B, 192, 640), "fp32")
     results["steps"]["thesis_192x640/fp32"] = _timed(timeit, big_step, cores, B)
     # depth-network inference at the thesis's size, batch 1
     torch.manual_seed(0)
     model = ch4.build_model(ch).eval()
-    image = _batch(1, 192, 640)["image"][:, 1]
+    image = synthetic_batch(1, 192, 640)["image"][:, 1]
 
     def infer():
         with torch.no_grad():

@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from depthcast.bench import machine
 from depthcast.io import atomic_write_json
 from depthcast.stage_server import ENV as STAGE_SERVER_ENV
 
@@ -154,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         return code
     record = {
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M"),
-        "machine": {"cpu_count": os.cpu_count(), "load_avg_1min_at_end": round(os.getloadavg()[0], 2)},
+        "machine": {**machine(), "load_avg_1min_at_end": round(os.getloadavg()[0], 2)},   # the host: times differ 2x between hosts
         "total_minutes": round(total / 60, 2),
         "bar_minutes": 5,
         "stage_server": args.stage_server,
