@@ -20,6 +20,9 @@ so the photometric error barely tells depths apart. The arms change one thing ea
   (one basic block per stage instead of ResNet-18's two), or ResNet-18's with half the channels
   in every stage; the decoder follows the encoder's channels; each with the steps that fit in the
   baseline's minutes;
+- **the learning-rate schedule's shape**: a linear warm-up over the first 5 % of the steps (from
+  a tenth of the lr) and a cosine decay to zero, instead of the preset's (and Monodepth2's)
+  constant lr with one x0.1 drop at 75 %; the same lr and steps;
 - **128 x 416 at equal wall time**: the issue's third resolution, above the ``cpu`` render's
   96 x 320, so the arm renders the same synthetic KITTI world at 128 x 416 (same seed and
   drives; under ``runs/bench/ch4_objective_levers/data/``) and trains, evaluates and scores on
@@ -110,6 +113,7 @@ class Arm(NamedTuple):   # (not a dataclass: the bench runner loads this file ou
     lr: float | None = None
     render_size: tuple[int, int] | None = None   # (H, W) of the arm's own synthetic KITTI render (default: the stage's)
     equal_time: bool = False                     # steps: the baseline's, times its step time over this arm's (measured)
+    cosine: bool = False                         # warm-up + cosine decay instead of the preset's x0.1 step at 75 %
 
 
 ARMS = {
@@ -125,6 +129,8 @@ ARMS = {
                                           encoder=HALF_WIDTH_RESNET18, steps=HALF_WIDTH_STEPS),
     "resnet10t_equal_time": Arm("ResNet-10-T depth and pose encoders (one block per stage instead of two), "
                                 "as many steps as fit in the baseline's minutes", encoder="resnet10t", steps=RESNET10T_STEPS),
+    "cosine_schedule": Arm("linear warm-up over 5 % of the steps, then cosine decay to 0, instead of the x0.1 step "
+                           "at 75 %", cosine=True),
     "net_128x416_equal_time": Arm("the world rendered at 128 x 416 and the networks at that size, as many steps as "
                                   "fit in the baseline's minutes", net_size=(128, 416), render_size=(128, 416),
                                   equal_time=True),
@@ -189,6 +195,22 @@ def step_seconds(params, size: tuple[int, int], repeats: int = 5) -> float:
     return make_timer(repeats)(step)["median_s"]
 
 
+WARMUP_SHARE = 0.05
+
+
+def cosine_schedule(max_steps: int):
+    """Linear warm-up from lr/10 over ``WARMUP_SHARE`` of the steps, then cosine annealing to 0
+    (stepped once per training step, as ``fit`` steps every scheduler)."""
+    warmup = max(1, round(WARMUP_SHARE * max_steps))
+    sched = torch.optim.lr_scheduler
+
+    def factory(optimizer):
+        return sched.SequentialLR(optimizer, [sched.LinearLR(optimizer, start_factor=0.1, total_iters=warmup),
+                                              sched.CosineAnnealingLR(optimizer, T_max=max_steps - warmup)],
+                                  milestones=[warmup])
+    return factory
+
+
 def train_arm(params, name: str, arm: Arm) -> dict:
     step_medians = {}
     steps = arm.steps
@@ -218,13 +240,14 @@ def train_arm(params, name: str, arm: Arm) -> dict:
     run_dir = RUNS / name
     minutes = bounds._train(model, loss, dataset, cfg, run_dir, params.seed, runtime=params.runtime,
                             on_step_start=loss.at_step,
-                            scheduler_factory=bounds._schedule(cfg), validate=ch4.TrainValidation(params),
+                            scheduler_factory=cosine_schedule(train.max_steps) if arm.cosine else bounds._schedule(cfg),
+                            validate=ch4.TrainValidation(params),
                             validate_every=cfg.train.checkpoint_every)
     timing = json.loads((run_dir / "bench_minutes.json").read_text())
     return {"doc": arm.doc, "sources": list(arm.sources),
             "net_size": [params.data.height, params.data.width],
             "loss_size": list(arm.loss_size or (params.data.height, params.data.width)),
-            "steps": train.max_steps, "lr": train.lr, "encoder": cfg.model.encoder, "snippets": len(dataset), "train_minutes": minutes,
+            "steps": train.max_steps, "lr": train.lr, "schedule": "warm-up + cosine" if arm.cosine else "x0.1 at 75 %", "encoder": cfg.model.encoder, "snippets": len(dataset), "train_minutes": minutes,
             "s_per_step": round(60 * minutes / train.max_steps, 3), "timing_note": timing.get("note", ""),
             **({"equal_time_step_medians_s": step_medians} if step_medians else {}),
             "machine": machine(), "val_abs_rel": _val_curve(run_dir), **bounds._scores(model, run_dir, params, name)}

@@ -543,7 +543,8 @@ if diag_bench.is_file():
         diag_rows += diagnosis_rows(f"ours, {name}", "training (one change)", arm["probes"], arm["scores"], reference)
 else:
     display(Markdown("_No diagnosis trainings yet (`python -m depthcast bench ch4_diagnosis`)._"))
-table(pd.DataFrame(diag_rows), "tab:ch4_diagnosis",
+diag_df = pd.DataFrame(diag_rows)
+table(diag_df, "tab:ch4_diagnosis",
       "Chapter 4's diagnosis: per (instance, source frame) pair on the test split, moving and parked objects apart; "
       "training rows change one thing in ours (effect = its dynamic-point AbsRel / Sq Rel minus the study's ours).")
 
@@ -553,7 +554,6 @@ table(pd.DataFrame(diag_rows), "tab:ch4_diagnosis",
 # error with the object pose no larger than the rigid one while λ is far from 1.
 
 # %%
-diag_df = pd.DataFrame(diag_rows)
 with_pose = diag_df[(diag_df.instances == "moving") & (diag_df["‖t‖ predicted [m]"] > 0)]
 still_ratio = with_pose["‖t‖ from still inputs [m]"] / with_pose["‖t‖ predicted [m]"]
 blind = int((abs(still_ratio - 1) < 0.02).sum())
