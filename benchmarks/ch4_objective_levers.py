@@ -247,7 +247,8 @@ def train_arm(params, name: str, arm: Arm) -> dict:
     return {"doc": arm.doc, "sources": list(arm.sources),
             "net_size": [params.data.height, params.data.width],
             "loss_size": list(arm.loss_size or (params.data.height, params.data.width)),
-            "steps": train.max_steps, "lr": train.lr, "schedule": "warm-up + cosine" if arm.cosine else "x0.1 at 75 %", "encoder": cfg.model.encoder, "snippets": len(dataset), "train_minutes": minutes,
+            "steps": train.max_steps, "lr": train.lr, "schedule": "warm-up + cosine" if arm.cosine else "x0.1 at 75 %",
+            "encoder": cfg.model.encoder, "snippets": len(dataset), "train_minutes": minutes,
             "s_per_step": round(60 * minutes / train.max_steps, 3), "timing_note": timing.get("note", ""),
             **({"equal_time_step_medians_s": step_medians} if step_medians else {}),
             "machine": machine(), "val_abs_rel": _val_curve(run_dir), **bounds._scores(model, run_dir, params, name)}
@@ -273,11 +274,11 @@ def run(cfg, timeit) -> dict:
     checks = objective_checks(params)
     check_minutes = round((time.perf_counter() - start) / 60, 2)
     to_run, kept = selected_arms("DEPTHCAST_LEVERS_ONLY", ARMS, RECORDED)
-    trained = {name: train_arm(params, name, ARMS[name]) for name in to_run}
+    rows = {**kept, **{name: train_arm(params, name, ARMS[name]) for name in to_run}}
     return {
         "objective_check": checks,
         "objective_check_minutes": check_minutes,
-        "arms": {name: trained.get(name) or kept[name] for name in ARMS if name in trained or name in kept},
+        "arms": {name: rows[name] for name in ARMS if name in rows},   # in ARMS's order
         "committed_baseline_abs_rel": json.loads(committed.read_text())["all"]["abs_rel"] if committed.is_file()
         else math.nan,
         "bar_abs_rel": 0.15,

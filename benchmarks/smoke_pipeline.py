@@ -155,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         return code
     record = {
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M"),
-        "machine": {**machine(), "load_avg_1min_at_end": round(os.getloadavg()[0], 2)},   # the host: times differ 2x between hosts
+        # the host: the same pipeline's minutes differ 2x between hosts
+        "machine": {**machine(), "load_avg_1min_at_end": round(os.getloadavg()[0], 2)},
         "total_minutes": round(total / 60, 2),
         "bar_minutes": 5,
         "stage_server": args.stage_server,

@@ -921,8 +921,9 @@ else:
 # stage's training with one lever changed per arm, scored by the pipeline's test evaluation, against
 # its measured training minutes (an arm's note says when it shared the cores: its minutes are then
 # an upper bound). The `host` column names the machine each arm ran on: minutes compare only between
-# rows of one host, and an equal-time arm got the steps that fit in the baseline's minutes on its own. Beside them, `results/bench/ch4_depth_bounds.json`: the same training with the
-# true poses, and the same network supervised by the true depth. The bar is AbsRel 0.15
+# rows of one host, and an equal-time arm got the steps that fit in the baseline's minutes on its
+# own. Beside them, `results/bench/ch4_depth_bounds.json`: the same training with the true poses,
+# and the same network supervised by the true depth. The bar is AbsRel 0.15
 # within 10 minutes of training.
 
 # %%

@@ -121,8 +121,9 @@ def test_selected_arms_runs_the_named_arms_and_keeps_the_recorded_rows_with_thei
     monkeypatch.setenv("BENCH_ONLY", "new")
     to_run, kept = bench.selected_arms("BENCH_ONLY", arms, recorded)
     assert to_run == ["new"]
-    assert kept == {"baseline": {"machine": {"platform": "old-host"}, "abs_rel": 0.25},      # the file's host
-                    "wide": {"machine": {"platform": "other-host"}, "abs_rel": 0.29}}        # its own; no row of a removed arm
+    # a kept row gets the file's host unless it has its own; an arm no longer in ARMS has no row
+    assert kept == {"baseline": {"machine": {"platform": "old-host"}, "abs_rel": 0.25},
+                    "wide": {"machine": {"platform": "other-host"}, "abs_rel": 0.29}}
     monkeypatch.setenv("BENCH_ONLY", "new,nosuch")
     with pytest.raises(SystemExit, match="BENCH_ONLY: no arm nosuch"):
         bench.selected_arms("BENCH_ONLY", arms, recorded)
